@@ -1,0 +1,265 @@
+"""Message models, one per topic, each with its key expression beside it.
+
+Key expressions follow ``rov/<vehicle>/<service>/<topic>``. A model's ``KEY`` is a template with
+``{vehicle}`` and, for topics every service publishes (acks, events), ``{service}``; build concrete
+keys with :func:`key`. Every lockstep message carries the simulation ``step`` it belongs to, so a
+receiver can pair inputs by step instead of by arrival order (which zenoh does not promise across
+publishers).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+#: Service names as they appear in key expressions.
+VERDANDI = "verdandi"
+NJORD = "njord"
+FRIGG = "frigg"
+VSLAM = "vslam"
+SERVICES = (VERDANDI, NJORD, FRIGG, VSLAM)
+#: The services Verdandi waits for in lockstep.
+LOCKSTEP_PEERS = (NJORD, FRIGG, VSLAM)
+
+DEFAULT_VEHICLE = "minerva"
+
+
+class Message(BaseModel):
+    """Base: strict field set, finite numbers unless a model says otherwise."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    KEY: ClassVar[str]
+
+
+# ---------------------------------------------------------------- Verdandi (simulator)
+
+
+class Measurement(BaseModel):
+    """One sensor reading. A NaN value is allowed on the wire: a faulty sensor sends one, and the
+    observer must reject it; ``valid`` is the sensor's own status flag (e.g. DVL bottom lock)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=True)
+    value: float
+    t_s: float
+    valid: bool = True
+
+
+class Sensors(Message):
+    """The eight raw measurements the thesis lists as the controller's inputs (section 6.1.1)."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/verdandi/sensors"
+    step: int = Field(ge=0)
+    t_s: float
+    depth: Measurement
+    altitude: Measurement
+    heading: Measurement
+    yaw_rate: Measurement
+    north: Measurement
+    east: Measurement
+    surge: Measurement
+    sway: Measurement
+
+
+class GroundTruth(Message):
+    """True vehicle state, for the obstacle feed, the recorder and the summary only."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/verdandi/truth"
+    step: int = Field(ge=0)
+    t_s: float
+    north: float
+    east: float
+    depth: float
+    heading: float
+    u: float
+    v: float
+    w: float
+    r: float
+    speed: float = Field(ge=0.0, description="speed over ground, 3-D, m/s")
+    altitude: float
+    thrust: list[float] = Field(description="produced thrust per thruster, N")
+    in_contact: bool = False
+
+
+class Clock(Message):
+    """The lockstep tick: Verdandi publishes it after the step's sensors and truth. ``final`` marks the
+    last tick of a run, with the reason the simulation stopped."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/verdandi/clock"
+    step: int = Field(ge=0)
+    t_s: float
+    dt_s: float = Field(gt=0.0)
+    lockstep: bool
+    final: bool = False
+    reason: str = ""
+    decode_errors: int = Field(0, ge=0, description="payloads Verdandi rejected so far")
+
+
+# ---------------------------------------------------------------- Njord (control)
+
+
+class ThrusterCommand(Message):
+    """Commanded shaft speed per thruster (five channels on Minerva: lateral, two vertical, starboard
+    and port forward; the real vehicle shares one channel between the vertical pair)."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/njord/thrusters"
+    step: int = Field(ge=0)
+    t_s: float
+    rpm: list[float]
+    saturated: bool = False
+    mode: str = "autonomy"
+
+
+class NavEstimate(Message):
+    """The controller's navigation estimate (what Frigg sees; never ground truth)."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/njord/nav"
+    step: int = Field(ge=0)
+    t_s: float
+    north: float
+    east: float
+    depth: float
+    heading: float
+    u: float
+    v: float
+    w: float
+    r: float
+    altitude: float | None = None
+    quality: float = Field(ge=0.0, le=1.0, description="1 = every input fresh and valid")
+    rejected: int = Field(0, ge=0, description="sensor samples rejected so far (NaN, invalid, out of range)")
+
+
+# ---------------------------------------------------------------- Frigg (autonomy)
+
+Layer = Literal["deliberative", "reactive", "none"]
+
+
+class Setpoint(Message):
+    """Thesis table 5.1 (action, north, east, depth, heading, surge and sway velocity), plus the heave
+    speed limit of vertical moves and which layer and behaviour issued it, so the record shows who
+    drove the vehicle at every moment."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/frigg/setpoint"
+    step: int = Field(ge=0)
+    t_s: float
+    action: str
+    north: float
+    east: float
+    depth: float
+    heading: float
+    surge: float = Field(ge=0.0, description="desired surge speed (body), m/s")
+    sway: float = Field(0.0, ge=0.0, description="desired sway speed (body), m/s")
+    heave: float = Field(0.0, ge=0.0, description="desired heave speed, m/s")
+    layer: Layer = "deliberative"
+    behaviour: str = ""
+
+
+MissionState = Literal["waiting", "running", "completed", "failed", "manual_control"]
+EndState = Literal["completed", "manual_control", "failed", "timed_out"]
+
+
+class MissionStatus(Message):
+    """Frigg's view of the mission, every step."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/frigg/status"
+    step: int = Field(ge=0)
+    t_s: float
+    state: MissionState
+    action: str
+    layer: Layer
+    plan: list[str]
+    plan_index: int
+    north: float
+    east: float
+    depth: float
+    end_state: EndState | None = None
+    reason: str = ""
+
+
+# ---------------------------------------------------------------- obstacle feed
+
+
+class ObstacleReport(Message):
+    """The paper's eq. (4): the closest obstacle within range as (north, east, depth, diameter).
+    ``detected`` false means nothing in range this step. ``obstacle_id`` is the scenario id: a synthetic
+    feed knows it and it keeps the record readable; autonomy must not depend on it."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/vslam/obstacle"
+    step: int = Field(ge=0)
+    t_s: float
+    detected: bool
+    north: float = 0.0
+    east: float = 0.0
+    depth: float = 0.0
+    diameter: float = Field(0.0, ge=0.0)
+    distance_m: float | None = None
+    obstacle_id: int | None = None
+
+
+# ---------------------------------------------------------------- every service
+
+
+class Ack(Message):
+    """A service's answer for one lockstep step: its outputs for ``step`` are published."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/{service}/ack"
+    service: str
+    step: int = Field(ge=0)
+    decode_errors: int = Field(0, ge=0)
+
+
+class Event(Message):
+    """Something worth a line in the mission record: an action started or ended, a fault, a bad
+    payload. ``data`` holds small scalar details."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/{service}/events"
+    source: str
+    kind: str
+    t_s: float
+    step: int | None = None
+    message: str = ""
+    data: dict[str, float | int | str | bool | None] = Field(default_factory=dict)
+
+    @field_validator("data")
+    @classmethod
+    def _finite(cls, v: dict[str, float | int | str | bool | None]) -> dict[str, float | int | str | bool | None]:
+        for k, x in v.items():
+            if isinstance(x, float) and not math.isfinite(x):
+                raise ValueError(f"data[{k!r}] is not finite")
+        return v
+
+
+def key(model: type[Message], vehicle: str = DEFAULT_VEHICLE, service: str | None = None) -> str:
+    """The concrete key expression of ``model`` for ``vehicle`` (and ``service`` for shared topics)."""
+    if "{service}" in model.KEY and service is None:
+        raise ValueError(f"{model.__name__} is published by every service: give service=")
+    return model.KEY.format(vehicle=vehicle, service=service or "")
+
+
+#: Every topic model, for registries (the recorder, schema export, tests).
+MODELS: tuple[type[Message], ...] = (
+    Sensors,
+    GroundTruth,
+    Clock,
+    ThrusterCommand,
+    NavEstimate,
+    Setpoint,
+    MissionStatus,
+    ObstacleReport,
+    Ack,
+    Event,
+)
+
+
+def model_for_key(key_expr: str) -> type[Message] | None:
+    """Which model a concrete key carries: matched on the last chunk (and service for fixed keys)."""
+    parts = key_expr.split("/")
+    if len(parts) != 4 or parts[0] != "rov":
+        return None
+    _, _, service, topic = parts
+    for m in MODELS:
+        t_parts = m.KEY.split("/")
+        if t_parts[3] == topic and t_parts[2] in ("{service}", service):
+            return m
+    return None

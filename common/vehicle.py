@@ -1,0 +1,93 @@
+"""Vehicle parameters as data: a YAML file per vehicle, validated here, shared by Verdandi (plant)
+and Njord (controller gains and allocation)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+VEHICLE_DIR = Path(__file__).parent / "vehicles"
+#: The four controlled degrees of freedom and their index in 6-DOF vectors (roll, pitch passive).
+DOF4 = (0, 1, 2, 5)
+
+
+class Thrusters(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    names: list[str]
+    configuration: list[list[float]] = Field(description="6 x n thruster configuration matrix")
+    diameter_m: list[float]
+    k_forward: list[float] = Field(description="bollard thrust coefficient, N/(rev/s)^2, positive rpm")
+    k_reverse: list[float] = Field(description="bollard thrust coefficient, N/(rev/s)^2, negative rpm")
+    max_rpm: list[float]
+    time_constant_s: float = Field(0.2, gt=0.0)
+
+    @model_validator(mode="after")
+    def _shapes(self) -> Thrusters:
+        n = len(self.names)
+        if len(self.configuration) != 6 or any(len(r) != n for r in self.configuration):
+            raise ValueError(f"configuration must be 6 rows of {n} columns")
+        for f in ("diameter_m", "k_forward", "k_reverse", "max_rpm"):
+            if len(getattr(self, f)) != n:
+                raise ValueError(f"{f} must have {n} entries, one per thruster")
+        if min(self.k_forward + self.k_reverse) <= 0 or min(self.max_rpm) <= 0:
+            raise ValueError("thrust coefficients and max_rpm must be positive")
+        return self
+
+    @property
+    def count(self) -> int:
+        return len(self.names)
+
+    def config4(self) -> list[list[float]]:
+        """Rows surge, sway, heave, yaw of the configuration matrix."""
+        return [self.configuration[i] for i in DOF4]
+
+
+class VehicleParams(BaseModel):
+    """Fossen-model parameters (diagonal matrices), 6-DOF order surge, sway, heave, roll, pitch, yaw."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    mass_kg: float = Field(gt=0.0)
+    inertia: list[float] = Field(min_length=3, max_length=3, description="Ixx, Iyy, Izz, kg m^2")
+    added_mass: list[float] = Field(min_length=6, max_length=6)
+    linear_damping: list[float] = Field(min_length=6, max_length=6)
+    quadratic_damping: list[float] = Field(min_length=6, max_length=6)
+    net_buoyancy_n: float = 0.0
+    hull_radius_m: float = Field(0.5, gt=0.0)
+    thrusters: Thrusters
+
+    def mass4(self) -> tuple[float, float, float, float]:
+        """Total (rigid-body plus added) mass in surge, sway, heave and yaw."""
+        rb = (self.mass_kg, self.mass_kg, self.mass_kg, self.inertia[2])
+        return tuple(rb[j] + self.added_mass[i] for j, i in enumerate(DOF4))  # type: ignore[return-value]
+
+    def damping4(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(linear, quadratic) damping in surge, sway, heave and yaw."""
+        return (
+            tuple(self.linear_damping[i] for i in DOF4),
+            tuple(self.quadratic_damping[i] for i in DOF4),
+        )
+
+
+class VehicleError(ValueError):
+    pass
+
+
+def load_vehicle(name_or_path: str) -> VehicleParams:
+    """Load a vehicle by name (``minerva``, from common/vehicles) or by path to a YAML file."""
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = VEHICLE_DIR / f"{name_or_path}.yaml"
+    if not p.is_file():
+        known = ", ".join(sorted(x.stem for x in VEHICLE_DIR.glob("*.yaml")))
+        raise VehicleError(f"vehicle '{name_or_path}': no such file ({p}); known vehicles: {known}")
+    try:
+        data = yaml.safe_load(p.read_text())
+        return VehicleParams.model_validate(data)
+    except yaml.YAMLError as exc:
+        raise VehicleError(f"{p}: not valid YAML: {exc}") from None
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        raise VehicleError(f"{p}: {'.'.join(map(str, e['loc']))}: {e['msg']}") from None

@@ -1,0 +1,1 @@
+"""The four rov-autonomy services (Frigg, Njord, Verdandi, the VSLAM obstacle feed) and the `rov` CLI."""

@@ -1,0 +1,1 @@
+"""Frigg: the autonomy framework and the operator side."""

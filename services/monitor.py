@@ -1,0 +1,169 @@
+"""The mission monitor: folds every message of a run into the summary. Pure: feed it (key, message)
+pairs; the runner does the zenoh side."""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+from common.messages import (
+    Ack,
+    Clock,
+    Event,
+    GroundTruth,
+    Message,
+    MissionStatus,
+    ObstacleReport,
+)
+from common.scenario import Scenario
+
+
+@dataclass
+class MissionMonitor:
+    scenario: Scenario
+    messages: Counter[str] = field(default_factory=Counter)
+    decode_errors: dict[str, int] = field(default_factory=dict)
+    plan: list[str] | None = None
+    actions: list[dict[str, Any]] = field(default_factory=list)
+    replans: list[dict[str, Any]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    obstacles_detected: set[int] = field(default_factory=set)
+    collisions: list[dict[str, Any]] = field(default_factory=list)
+    min_clearance: float = math.inf
+    max_speed: float = 0.0
+    last_truth: GroundTruth | None = None
+    last_status: MissionStatus | None = None
+    end_status: MissionStatus | None = None
+    first_clock_wall: float | None = None
+    final_clock: Clock | None = None
+    final_clock_wall: float | None = None
+    sim_time: float = 0.0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    finished: threading.Event = field(default_factory=threading.Event)
+
+    def count(self, key_expr: str) -> None:
+        with self.lock:
+            self.messages[key_expr] += 1
+
+    def bad_payload(self, source: str) -> None:
+        with self.lock:
+            self.decode_errors[source] = self.decode_errors.get(source, 0) + 1
+
+    def feed(self, msg: Message, wall: float) -> None:
+        with self.lock:
+            if isinstance(msg, GroundTruth):
+                self._truth(msg)
+            elif isinstance(msg, Clock):
+                self.sim_time = max(self.sim_time, msg.t_s) if not msg.final else self.sim_time
+                self.decode_errors["verdandi"] = msg.decode_errors
+                if self.first_clock_wall is None:
+                    self.first_clock_wall = wall
+                if msg.final:
+                    self.final_clock, self.final_clock_wall = msg, wall
+                    self.finished.set()
+            elif isinstance(msg, MissionStatus):
+                self.last_status = msg
+                if self.plan is None and msg.plan:
+                    self.plan = list(msg.plan)
+                if msg.end_state is not None and self.end_status is None:
+                    self.end_status = msg
+            elif isinstance(msg, ObstacleReport):
+                if msg.detected and msg.obstacle_id is not None:
+                    self.obstacles_detected.add(msg.obstacle_id)
+            elif isinstance(msg, Ack):
+                self.decode_errors[msg.service] = msg.decode_errors
+            elif isinstance(msg, Event):
+                self._event(msg)
+
+    def _truth(self, m: GroundTruth) -> None:
+        self.last_truth = m
+        self.max_speed = max(self.max_speed, m.speed)
+        p = (m.north, m.east, m.depth)
+        for o in self.scenario.world.obstacles:
+            c = math.dist(p, (o.north, o.east, o.depth)) - o.diameter / 2.0
+            self.min_clearance = min(self.min_clearance, c)
+
+    def _event(self, e: Event) -> None:
+        self.events.append({"t_s": e.t_s, "source": e.source, "kind": e.kind, "message": e.message, **e.data})
+        if e.kind == "action_started":
+            self.actions.append(
+                {"name": e.data.get("action"), "layer": e.data.get("layer"), "start_s": e.t_s, "end_s": None}
+            )
+        elif e.kind in ("action_finished", "action_failed"):
+            for a in reversed(self.actions):
+                if a["name"] == e.data.get("action") and a["end_s"] is None:
+                    a["end_s"] = e.t_s
+                    if e.kind == "action_failed":
+                        a["failed"] = True
+                    break
+        elif e.kind == "replan":
+            self.replans.append({"t_s": e.t_s, "reason": e.message})
+        elif e.kind == "collision":
+            self.collisions.append(
+                {"t_s": e.t_s, "what": e.data.get("what"), "obstacle_id": e.data.get("obstacle_id"),
+                 "north": e.data.get("north"), "east": e.data.get("east"), "depth": e.data.get("depth")}
+            )
+
+    def end_state(self) -> tuple[str, str]:
+        if self.end_status is not None:
+            return str(self.end_status.end_state), self.end_status.reason
+        reason = self.final_clock.reason if self.final_clock else "the simulation did not finish"
+        if reason.startswith("time limit"):
+            return "timed_out", reason
+        return "failed", reason
+
+    def summary(self, wall_time_s: float, startup_s: float, extra_errors: dict[str, int] | None = None) -> dict[str, Any]:
+        with self.lock:
+            end_state, reason = self.end_state()
+            end = self.scenario.mission.end
+            tr = self.last_truth
+            final_err = (
+                math.dist((tr.north, tr.east, tr.depth), (end.north, end.east, end.depth)) if tr else None
+            )
+            stepping = (
+                self.final_clock_wall - self.first_clock_wall
+                if self.final_clock_wall is not None and self.first_clock_wall is not None
+                else None
+            )
+            errors = dict(sorted({**self.decode_errors, **(extra_errors or {})}.items()))
+            return {
+                "scenario": self.scenario.name,
+                "seed": self.scenario.seed,
+                "completed": end_state == "completed",
+                "end_state": end_state,
+                "end_reason": reason,
+                "sim_time_s": round(self.sim_time, 6),
+                "wall_time_s": round(wall_time_s, 3),
+                "startup_s": round(startup_s, 3),
+                "real_time_factor": round(self.sim_time / stepping, 2) if stepping else None,
+                "plan": self.plan or [],
+                "actions": self.actions,
+                "replans": self.replans,
+                "obstacles_detected": sorted(self.obstacles_detected),
+                "min_clearance_m": round(self.min_clearance, 4) if math.isfinite(self.min_clearance) else None,
+                "collisions": len(self.collisions),
+                "collision_events": self.collisions,
+                "final_position": (
+                    {"north": round(tr.north, 4), "east": round(tr.east, 4), "depth": round(tr.depth, 4)}
+                    if tr else None
+                ),
+                "final_position_error_m": round(final_err, 4) if final_err is not None else None,
+                "max_speed_mps": round(self.max_speed, 4),
+                "messages": dict(sorted(self.messages.items())),
+                "decode_errors": errors,
+            }
+
+    def progress(self) -> str:
+        with self.lock:
+            st, tr = self.last_status, self.last_truth
+            t = tr.t_s if tr else 0.0
+            act = st.action if st else "-"
+            pos = f"N {tr.north:.1f} E {tr.east:.1f} D {tr.depth:.1f}" if tr else ""
+            return f"t={t:7.1f} s  {act:<15} {pos}"
+
+
+#: Summary fields that depend on the wall clock; everything else is deterministic for a fixed seed.
+WALL_CLOCK_FIELDS = ("wall_time_s", "startup_s", "real_time_factor")

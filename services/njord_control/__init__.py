@@ -1,0 +1,1 @@
+"""Njord: low-level control (observer, guidance, PID, thrust allocation)."""

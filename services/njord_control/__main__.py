@@ -1,0 +1,86 @@
+"""Njord service: each step turns Verdandi's sensors and Frigg's setpoint in force into a navigation
+estimate and thruster rpm (autonomy mode)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from common.lockstep import Inbox
+from common.messages import FRIGG, NJORD, Ack, Clock, NavEstimate, Sensors, Setpoint, ThrusterCommand
+from common.scenario import ScenarioError
+from common.session import (
+    Node,
+    add_scenario_args,
+    add_zenoh_args,
+    run_service,
+    scenario_from_args,
+    setup_logging,
+    step_loop,
+)
+from common.vehicle import VehicleError, load_vehicle
+from services.njord_control.control import Controller
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m services.njord_control", description=__doc__.split("\n")[0])
+    add_scenario_args(p)
+    add_zenoh_args(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    log = setup_logging(NJORD)
+    node = Node(NJORD, args, log)
+    try:
+        scenario = scenario_from_args(node, args)
+        vehicle = load_vehicle(scenario.vehicle.model)
+    except (ScenarioError, VehicleError) as exc:
+        log.error("%s", exc)
+        node.close()
+        return 2
+    buoyancy = vehicle.net_buoyancy_n if scenario.vehicle.net_buoyancy_n is None else scenario.vehicle.net_buoyancy_n
+    ctl = Controller(vehicle, buoyancy, scenario.sim.step_s)
+
+    inbox = Inbox()
+    node.subscribe(Clock, lambda m: inbox.put("clock", m.step, m))
+    node.subscribe(Sensors, lambda m: inbox.put("sensors", m.step, m))
+    node.subscribe(Setpoint, lambda m: inbox.put("setpoint", m.step, m))
+    node.subscribe(Ack, lambda m: inbox.put(f"ack/{m.service}", m.step, m), service=FRIGG)
+    pub_nav = node.publisher(NavEstimate)
+    pub_thr = node.publisher(ThrusterCommand)
+    pub_ack = node.publisher(Ack, service=NJORD)
+    setpoint: list[Setpoint | None] = [None]
+
+    def handle(k: int, clock: Clock) -> None:
+        if clock.lockstep:
+            sensors = inbox.get("sensors", k)
+            sp = inbox.get("setpoint", k - 1)
+        else:
+            got, spg = inbox.latest("sensors"), inbox.latest("setpoint")
+            sensors, sp = (got[1] if got else None), (spg[1] if spg else None)
+        if sp is not None:
+            setpoint[0] = sp  # a setpoint stays in force until the next one
+        if sensors is None:
+            log.warning("step %d: no sensor data", k)
+            pub_ack(Ack(service=NJORD, step=k, decode_errors=node.total_decode_errors))
+            return
+        nav, rpm, saturated = ctl.step(sensors, setpoint[0])
+        if nav is not None:
+            pub_nav(
+                NavEstimate(
+                    step=k, t_s=clock.t_s, north=nav.north, east=nav.east, depth=nav.depth, heading=nav.psi,
+                    u=nav.u, v=nav.v, w=nav.w, r=nav.r, altitude=nav.altitude, quality=nav.quality,
+                    rejected=nav.rejected,
+                )
+            )
+        pub_thr(ThrusterCommand(step=k, t_s=clock.t_s, rpm=rpm, saturated=saturated))
+        pub_ack(Ack(service=NJORD, step=k, decode_errors=node.total_decode_errors))
+
+    node.declare_alive()
+    return run_service(node, lambda: step_loop(node, inbox, {"clock": 0, "sensors": 0, f"ack/{FRIGG}": -1}, handle))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Verdandi: the HIL-style simulator. Owns the simulation clock."""

@@ -1,0 +1,158 @@
+"""Verdandi service: owns the clock, integrates the vehicle, publishes sensors, ground truth and ticks.
+
+Lockstep (default): after publishing step k it waits until Njord, Frigg and the obstacle feed have
+acknowledged step k, then integrates to k+1 under Njord's step-k thruster command. Real time
+(``--realtime F``): ticks at F times wall-clock rate and never waits; a late command leaves the last
+one in force.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from common.lockstep import Inbox
+from common.messages import (
+    LOCKSTEP_PEERS,
+    VERDANDI,
+    Ack,
+    Clock,
+    GroundTruth,
+    MissionStatus,
+    Sensors,
+    ThrusterCommand,
+)
+from common.scenario import ScenarioError
+from common.session import (
+    Node,
+    add_scenario_args,
+    add_zenoh_args,
+    run_service,
+    scenario_from_args,
+    serve_scenario,
+    setup_logging,
+    wait_for_tokens,
+)
+from common.vehicle import VehicleError, load_vehicle
+from services.verdandi_sim.sim import Simulator
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m services.verdandi_sim", description=__doc__.split("\n")[0])
+    add_scenario_args(p, required=True)
+    p.add_argument("--realtime", type=float, metavar="FACTOR", help="run at FACTOR x real time instead of lockstep")
+    p.add_argument("--peer-timeout-s", type=float, default=60.0, help="wait this long for the other services")
+    p.add_argument(
+        "--step-timeout-s", type=float, default=30.0, help="lockstep: give up when a peer is silent this long"
+    )
+    p.add_argument("--exit-on-finish", action="store_true", help="exit when the run ends instead of idling")
+    add_zenoh_args(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    log = setup_logging(VERDANDI)
+    if args.realtime is not None and args.realtime <= 0:
+        log.error("--realtime must be positive")
+        return 2
+    node = Node(VERDANDI, args, log)
+    try:
+        scenario = scenario_from_args(node, args)
+        sim = Simulator(scenario, load_vehicle(scenario.vehicle.model))
+    except (ScenarioError, VehicleError) as exc:
+        log.error("%s", exc)
+        node.close()
+        return 2
+
+    lockstep = args.realtime is None
+    inbox = Inbox()
+    node.subscribe(ThrusterCommand, lambda m: inbox.put("thrusters", m.step, m))
+    node.subscribe(Ack, lambda m: inbox.put(f"ack/{m.service}", m.step, m))
+    node.subscribe(MissionStatus, lambda m: inbox.put("status", m.step, m))
+    pub_sensors = node.publisher(Sensors)
+    pub_truth = node.publisher(GroundTruth)
+    pub_clock = node.publisher(Clock)
+    serve_scenario(node, scenario)
+    node.declare_alive()
+
+    def tick(k: int, t: float, final: bool = False, reason: str = "") -> None:
+        pub_clock(
+            Clock(
+                step=k, t_s=t, dt_s=sim.dt, lockstep=lockstep, final=final, reason=reason,
+                decode_errors=node.total_decode_errors,
+            )
+        )
+
+    def worker() -> None:
+        missing = wait_for_tokens(node.session, node.vehicle, LOCKSTEP_PEERS, args.peer_timeout_s, node.stop)
+        if node.stop.is_set():
+            return
+        if missing:
+            log.error("no liveliness token from %s after %.0f s", ", ".join(missing), args.peer_timeout_s)
+            node.event("aborted", f"services missing: {', '.join(missing)}")
+            tick(0, 0.0, final=True, reason=f"services missing: {', '.join(missing)}")
+            return
+        log.info("all services up; %s, %d physics steps per %.3f s step", "lockstep" if lockstep else
+                 f"real time x{args.realtime}", sim.substeps, sim.dt)
+        node.event("started", scenario.name, lockstep=lockstep)
+        limit = scenario.limits.sim_time_s
+        rpm = (0.0,) * sim.params.n_thrusters
+        wall0 = time.monotonic()
+        reason = ""
+        while not node.stop.is_set():
+            k, t = sim.step_index, sim.t
+            sensors, truth = sim.outputs()
+            pub_sensors(sensors)
+            pub_truth(truth)
+            tick(k, t)
+            if lockstep:
+                needs = {f"ack/{s}": k for s in LOCKSTEP_PEERS} | {"thrusters": k}
+                missing = inbox.wait_all(needs, args.step_timeout_s)
+                if node.stop.is_set():
+                    return
+                if missing:
+                    reason = f"stalled: no answer for step {k} from {', '.join(missing)}"
+                    log.error("%s", reason)
+                    break
+                cmd = inbox.get("thrusters", k)
+                status = inbox.get("status", k)
+            else:
+                nxt = wall0 + (k + 1) * sim.dt / args.realtime
+                time.sleep(max(0.0, nxt - time.monotonic()))
+                cmd = inbox.latest("thrusters")
+                cmd = cmd[1] if cmd else None
+                st = inbox.latest("status")
+                status = st[1] if st else None
+            if cmd is not None:
+                if len(cmd.rpm) == len(rpm):
+                    rpm = tuple(cmd.rpm)
+                else:
+                    log.warning("thruster command with %d channels ignored (vehicle has %d)", len(cmd.rpm), len(rpm))
+            if status is not None and status.end_state is not None:
+                reason = f"mission {status.end_state}: {status.reason}".rstrip(": ")
+                break
+            if t + 1e-9 >= limit:
+                reason = f"time limit {limit:.0f} s"
+                break
+            for c in sim.advance(rpm):
+                what = f"obstacle {c.obstacle_id}" if c.what == "obstacle" else "seabed"
+                log.warning("collision with %s at t=%.1f s", what, sim.t)
+                node.event(
+                    "collision", f"hit {what}", t_s=sim.t, step=sim.step_index, what=c.what,
+                    obstacle_id=c.obstacle_id, north=c.north, east=c.east, depth=c.depth,
+                )
+        if not reason:  # stopped by a signal, not by the run's end
+            return
+        tick(sim.step_index + 1, round((sim.step_index + 1) * sim.dt, 9), final=True, reason=reason)
+        node.event("finished", reason, t_s=sim.t, step=sim.step_index)
+        log.info("run finished at t=%.1f s: %s", sim.t, reason)
+        if not args.exit_on_finish:
+            node.stop.wait()
+
+    return run_service(node, worker)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

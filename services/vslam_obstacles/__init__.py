@@ -1,0 +1,1 @@
+"""The synthetic VSLAM feed: closest obstacle within range."""
