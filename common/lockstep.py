@@ -71,6 +71,22 @@ class Inbox:
                     return missing
                 self._cond.wait(left)
 
+    def wait_step(
+        self, needs: dict[str, int], companions: dict[str, tuple[str, ...]], timeout: float
+    ) -> list[str]:
+        """Like :meth:`wait_all`, then also wait for the data each ack in ``needs`` announces: for an
+        ack name in ``companions``, those of its listed inputs that the ack's ``published`` names."""
+        deadline = time.monotonic() + timeout
+        missing = self.wait_all(needs, timeout)
+        if missing:
+            return missing
+        extra: dict[str, int] = {}
+        for ack_name, names in companions.items():
+            if ack_name in needs:
+                ack = self.get(ack_name, needs[ack_name])
+                extra.update({n: needs[ack_name] for n in names if n in ack.published})
+        return self.wait_all(extra, max(0.0, deadline - time.monotonic())) if extra else []
+
     def wake(self) -> None:
         """Wake every waiter (used on shutdown)."""
         with self._cond:

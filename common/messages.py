@@ -201,11 +201,16 @@ class ObstacleReport(Message):
 
 
 class Ack(Message):
-    """A service's answer for one lockstep step: its outputs for ``step`` are published."""
+    """A service's answer for one lockstep step: its outputs for ``step`` are published. Zenoh does not
+    order a service's samples on different keys at the receiver, so the ack lists what it covers and a
+    receiver waits for those too."""
 
     KEY: ClassVar[str] = "rov/{vehicle}/{service}/ack"
     service: str
     step: int = Field(ge=0)
+    published: list[str] = Field(
+        default_factory=list, description="topics (last key chunk) published for this step, before the ack"
+    )
     decode_errors: int = Field(0, ge=0)
 
 

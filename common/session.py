@@ -321,11 +321,13 @@ def step_loop(
     inbox: Any,
     needs: dict[str, int],
     handle: Callable[[int, Any], None],
+    companions: dict[str, tuple[str, ...]] | None = None,
     input_timeout_s: float = 30.0,
 ) -> None:
     """Handle each Verdandi tick once. In lockstep, first wait until every input ``name`` of step
     ``k + offset`` is in the inbox (``needs`` maps names to offsets: 0 for Verdandi's data of the same
-    step, -1 for a peer's answer to the previous one); in real time, take the newest tick and go."""
+    step, -1 for a peer's answer to the previous one), plus the data those acks announce
+    (``companions``: ack name -> input names); in real time, take the newest tick and go."""
     last = -1
     while not node.stop.is_set():
         got = inbox.wait_newer("clock", last, 0.2)
@@ -339,11 +341,11 @@ def step_loop(
         if clock.lockstep:
             want = {n: k + off for n, off in needs.items() if k + off >= 0}
             waited = 0.0
-            missing = inbox.wait_all(want, 1.0)
+            missing = inbox.wait_step(want, companions or {}, 1.0)
             while missing and not node.stop.is_set() and waited < input_timeout_s:
                 waited += 1.0
                 node.log.warning("step %d: still waiting for %s", k, ", ".join(missing))
-                missing = inbox.wait_all(want, 1.0)
+                missing = inbox.wait_step(want, companions or {}, 1.0)
             if node.stop.is_set():
                 return
             if missing:

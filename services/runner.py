@@ -80,6 +80,20 @@ def _open_client(endpoint: str, timeout_s: float) -> zenoh.Session:
             time.sleep(0.1)
 
 
+def _quiesce(monitor: MissionMonitor, quiet_s: float = 0.3, max_s: float = 3.0) -> None:
+    """Wait until no message has arrived for ``quiet_s`` (zenoh orders samples per key, not across
+    keys, so events can trail the final tick)."""
+    deadline = time.monotonic() + max_s
+    last = -1
+    while time.monotonic() < deadline:
+        with monitor.lock:
+            n = sum(monitor.messages.values())
+        if n == last:
+            return
+        last = n
+        time.sleep(quiet_s)
+
+
 def run_mission(
     scenario_path: str,
     out_dir: str,
@@ -161,7 +175,7 @@ def run_mission(
             if now - last_print >= 1.0 and monitor.first_clock_wall is not None:
                 say(monitor.progress())
                 last_print = now
-        time.sleep(0.2)  # let the last events of the final step arrive
+        _quiesce(monitor)  # the last events of the final step may still be on their way
         startup = (monitor.first_clock_wall or time.monotonic()) - t_start
         if interrupted.is_set():
             crashed = crashed or "interrupted"

@@ -75,10 +75,14 @@ def main(argv: list[str] | None = None) -> int:
     def handle(k: int, clock: Clock) -> None:
         nav, nav_fresh = newest("nav", k, clock.lockstep)
         obs, feed_fresh = newest("obstacle", k, clock.lockstep)
+        if clock.lockstep and k > 0 and nav is None:
+            log.warning("step %d: no navigation estimate for step %d", k, k - 1)
         x = Inputs(t=clock.t_s, nav=nav, obstacle=obs, nav_fresh=nav_fresh, feed_fresh=feed_fresh)  # type: ignore[arg-type]
         cmd, events = mission.step(x)
+        published = ["status"]
         if cmd is not None:
             pub_sp(Setpoint(step=k, t_s=clock.t_s, **cmd.__dict__))
+            published.append("setpoint")
         for ev in events:
             log.info("t=%.1f s %s %s", ev.t, ev.kind, ev.action)
             node.event(ev.kind, ev.message, t_s=ev.t, step=k, action=ev.action, layer=ev.layer)
@@ -90,10 +94,12 @@ def main(argv: list[str] | None = None) -> int:
                 north=pos[0], east=pos[1], depth=pos[2], end_state=mission.end_state, reason=mission.reason,
             )
         )
-        pub_ack(Ack(service=FRIGG, step=k, decode_errors=node.total_decode_errors))
+        pub_ack(Ack(service=FRIGG, step=k, published=published, decode_errors=node.total_decode_errors))
 
     node.declare_alive()
-    return run_service(node, lambda: step_loop(node, inbox, {"clock": 0, f"ack/{NJORD}": -1, f"ack/{VSLAM}": -1}, handle))
+    needs = {"clock": 0, f"ack/{NJORD}": -1, f"ack/{VSLAM}": -1}
+    companions = {f"ack/{NJORD}": ("nav",), f"ack/{VSLAM}": ("obstacle",)}
+    return run_service(node, lambda: step_loop(node, inbox, needs, handle, companions))
 
 
 if __name__ == "__main__":

@@ -66,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             log.warning("step %d: no sensor data", k)
             pub_ack(Ack(service=NJORD, step=k, decode_errors=node.total_decode_errors))
             return
+        published = ["thrusters"]
         nav, rpm, saturated = ctl.step(sensors, setpoint[0])
         if nav is not None:
             pub_nav(
@@ -75,11 +76,14 @@ def main(argv: list[str] | None = None) -> int:
                     rejected=nav.rejected,
                 )
             )
+            published.append("nav")
         pub_thr(ThrusterCommand(step=k, t_s=clock.t_s, rpm=rpm, saturated=saturated))
-        pub_ack(Ack(service=NJORD, step=k, decode_errors=node.total_decode_errors))
+        pub_ack(Ack(service=NJORD, step=k, published=published, decode_errors=node.total_decode_errors))
 
     node.declare_alive()
-    return run_service(node, lambda: step_loop(node, inbox, {"clock": 0, "sensors": 0, f"ack/{FRIGG}": -1}, handle))
+    needs = {"clock": 0, "sensors": 0, f"ack/{FRIGG}": -1}
+    companions = {f"ack/{FRIGG}": ("setpoint",)}
+    return run_service(node, lambda: step_loop(node, inbox, needs, handle, companions))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,9 @@ import time
 
 from common.lockstep import Inbox
 from common.messages import (
+    FRIGG,
     LOCKSTEP_PEERS,
+    NJORD,
     VERDANDI,
     Ack,
     Clock,
@@ -68,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
 
     lockstep = args.realtime is None
     inbox = Inbox()
+    companions = {f"ack/{NJORD}": ("thrusters",), f"ack/{FRIGG}": ("status",)}
     node.subscribe(ThrusterCommand, lambda m: inbox.put("thrusters", m.step, m))
     node.subscribe(Ack, lambda m: inbox.put(f"ack/{m.service}", m.step, m))
     node.subscribe(MissionStatus, lambda m: inbox.put("status", m.step, m))
@@ -108,8 +111,8 @@ def main(argv: list[str] | None = None) -> int:
             pub_truth(truth)
             tick(k, t)
             if lockstep:
-                needs = {f"ack/{s}": k for s in LOCKSTEP_PEERS} | {"thrusters": k}
-                missing = inbox.wait_all(needs, args.step_timeout_s)
+                needs = {f"ack/{s}": k for s in LOCKSTEP_PEERS}
+                missing = inbox.wait_step(needs, companions, args.step_timeout_s)
                 if node.stop.is_set():
                     return
                 if missing:

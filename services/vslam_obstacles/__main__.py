@@ -47,9 +47,11 @@ def main(argv: list[str] | None = None) -> int:
 
     def handle(k: int, clock: Clock) -> None:
         truth = inbox.get("truth", k) if clock.lockstep else (inbox.latest("truth") or (None, None))[1]
+        published = []
         if truth is not None:
             pub_obs(closest_obstacle(truth, obstacles, rng_m))
-        pub_ack(Ack(service=VSLAM, step=k, decode_errors=node.total_decode_errors))
+            published.append("obstacle")
+        pub_ack(Ack(service=VSLAM, step=k, published=published, decode_errors=node.total_decode_errors))
 
     node.declare_alive()
     return run_service(node, lambda: step_loop(node, inbox, {"clock": 0, "truth": 0}, handle))

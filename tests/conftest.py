@@ -1,0 +1,45 @@
+"""Shared fixtures: the repository root, and a real zenoh router in its own process."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TRANSIT_DEMO = ROOT / "scenarios" / "transit_demo.yaml"
+
+
+@pytest.fixture
+def router_endpoint(tmp_path: Path) -> Iterator[str]:
+    """Start `rov router` on a free port; yield its endpoint; stop it."""
+    from services.runner import free_endpoint
+
+    ep = free_endpoint()
+    log = open(tmp_path / "router.log", "wb")  # noqa: SIM115
+    p = subprocess.Popen([sys.executable, "-m", "services.cli", "router", "--listen", ep], stdout=log, stderr=log)
+    import zenoh
+
+    from common.session import make_config
+
+    deadline = time.monotonic() + 15
+    while True:
+        try:
+            zenoh.open(make_config("client", [ep], None, 1.0)).close()
+            break
+        except zenoh.ZError:
+            if time.monotonic() > deadline or p.poll() is not None:
+                p.kill()
+                raise RuntimeError("router did not come up") from None
+            time.sleep(0.1)
+    yield ep
+    p.terminate()
+    try:
+        p.wait(5)
+    except subprocess.TimeoutExpired:
+        p.kill()
+    log.close()

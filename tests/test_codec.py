@@ -1,0 +1,118 @@
+import math
+
+import msgpack
+import pytest
+
+from common.codec import DecodeError, decode, encode
+from common.messages import (
+    MODELS,
+    Ack,
+    Clock,
+    Event,
+    GroundTruth,
+    Measurement,
+    MissionStatus,
+    NavEstimate,
+    ObstacleReport,
+    Sensors,
+    Setpoint,
+    ThrusterCommand,
+    key,
+    model_for_key,
+)
+
+
+def _m(v: float, valid: bool = True) -> Measurement:
+    return Measurement(value=v, t_s=1.5, valid=valid)
+
+
+SAMPLES = [
+    Sensors(step=3, t_s=0.3, depth=_m(10.0), altitude=_m(math.nan, False), heading=_m(0.1), yaw_rate=_m(0.0),
+            north=_m(7036892.0), east=_m(570128.0), surge=_m(0.2), sway=_m(0.0)),
+    GroundTruth(step=1, t_s=0.1, north=1, east=2, depth=3, heading=0.5, u=0.1, v=0, w=0, r=0, speed=0.1,
+                altitude=30, thrust=[1, 2, 3, 4, 5]),
+    Clock(step=7, t_s=0.7, dt_s=0.1, lockstep=True),
+    ThrusterCommand(step=2, t_s=0.2, rpm=[100.0, -20.0, 0.0, 3.5, 1500.0], saturated=True),
+    NavEstimate(step=2, t_s=0.2, north=1, east=2, depth=3, heading=0, u=0, v=0, w=0, r=0, quality=1.0),
+    Setpoint(step=4, t_s=0.4, action="Transit", north=1, east=2, depth=15, heading=-3.0, surge=0.3,
+             layer="reactive", behaviour="obstacle_avoidance"),
+    MissionStatus(step=5, t_s=0.5, state="running", action="Descent", layer="deliberative", plan=["Launch"],
+                  plan_index=0, north=1, east=2, depth=3),
+    ObstacleReport(step=6, t_s=0.6, detected=True, north=1, east=2, depth=3, diameter=1.5, obstacle_id=2),
+    Ack(service="njord", step=9),
+    Event(source="frigg", kind="action_started", t_s=1.0, data={"action": "Launch", "n": 3}),
+]
+
+
+def test_every_model_has_a_sample():
+    assert {type(s) for s in SAMPLES} == set(MODELS)
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip(msg):
+    back = decode(encode(msg), type(msg), "t")
+    assert back.model_dump_json() == msg.model_dump_json()  # NaN-safe equality
+
+
+def test_garbage_payload_names_topic():
+    with pytest.raises(DecodeError) as e:
+        decode(b"\xc1\xff\x00garbage", Setpoint, "rov/minerva/frigg/setpoint")
+    assert "rov/minerva/frigg/setpoint" in str(e.value)
+    assert "msgpack" in str(e.value)
+
+
+def test_non_map_payload():
+    with pytest.raises(DecodeError, match="expected a map"):
+        decode(msgpack.packb([1, 2, 3]), Clock, "rov/minerva/verdandi/clock")
+
+
+def test_invalid_field_is_named():
+    bad = SAMPLES[5].model_dump()
+    bad["surge"] = "fast"
+    with pytest.raises(DecodeError) as e:
+        decode(msgpack.packb(bad), Setpoint, "rov/minerva/frigg/setpoint")
+    assert e.value.field == "surge"
+    assert "rov/minerva/frigg/setpoint: field 'surge'" in str(e.value)
+
+
+def test_nested_field_and_missing_field():
+    bad = SAMPLES[0].model_dump()
+    bad["depth"]["value"] = "x"
+    with pytest.raises(DecodeError) as e:
+        decode(msgpack.packb(bad), Sensors, "s")
+    assert e.value.field == "depth.value"
+    bad = SAMPLES[2].model_dump()
+    del bad["dt_s"]
+    with pytest.raises(DecodeError) as e:
+        decode(msgpack.packb(bad), Clock, "c")
+    assert e.value.field == "dt_s"
+
+
+def test_nan_allowed_in_measurement_but_not_in_commands():
+    bad = SAMPLES[5].model_dump()
+    bad["north"] = math.nan
+    with pytest.raises(DecodeError, match="north"):
+        decode(msgpack.packb(bad), Setpoint, "sp")
+    bad = SAMPLES[3].model_dump()
+    bad["rpm"][0] = math.inf
+    with pytest.raises(DecodeError, match="rpm.0"):
+        decode(msgpack.packb(bad), ThrusterCommand, "thr")
+
+
+def test_unknown_field_rejected():
+    d = SAMPLES[8].model_dump() | {"extra": 1}
+    with pytest.raises(DecodeError, match="extra"):
+        decode(msgpack.packb(d), Ack, "ack")
+
+
+def test_keys():
+    assert key(Setpoint) == "rov/minerva/frigg/setpoint"
+    assert key(Sensors, "r2") == "rov/r2/verdandi/sensors"
+    assert key(Ack, "minerva", "njord") == "rov/minerva/njord/ack"
+    with pytest.raises(ValueError):
+        key(Ack)
+    assert model_for_key("rov/x/njord/ack") is Ack
+    assert model_for_key("rov/x/frigg/setpoint") is Setpoint
+    assert model_for_key("rov/x/njord/setpoint") is None
+    assert model_for_key("rov/x/verdandi/events") is Event
+    assert model_for_key("other/x/y/z") is None

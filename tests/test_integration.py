@@ -1,0 +1,141 @@
+"""Through a real zenoh router, with the services as real processes: no mocked transport."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+import zenoh
+
+from common.codec import decode
+from common.messages import Event
+from common.session import make_config
+from services.monitor import WALL_CLOCK_FIELDS
+from services.runner import SERVICE_MODULES
+from tests.conftest import ROOT, TRANSIT_DEMO
+
+pytestmark = pytest.mark.integration
+
+
+def start_service(module: str, endpoint: str, log: Path, *extra: str) -> subprocess.Popen[bytes]:
+    return subprocess.Popen(
+        [sys.executable, "-m", module, "--scenario", str(TRANSIT_DEMO), "--connect", endpoint, *extra],
+        stdout=log.open("wb"), stderr=subprocess.STDOUT, cwd=ROOT,
+    )
+
+
+def wait_token(session: zenoh.Session, service: str, timeout: float) -> bool:
+    seen = threading.Event()
+
+    def on(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            seen.set()
+
+    sub = session.liveliness().declare_subscriber(f"rov/minerva/{service}/alive", on, history=True)
+    try:
+        return seen.wait(timeout)
+    finally:
+        sub.undeclare()
+
+
+def stop_within(p: subprocess.Popen[bytes], seconds: float) -> float:
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    try:
+        p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return time.monotonic() - t0
+
+
+@pytest.mark.parametrize("name", list(SERVICE_MODULES))
+def test_service_help(name):
+    p = subprocess.run([sys.executable, "-m", SERVICE_MODULES[name], "--help"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=60)
+    assert p.returncode == 0 and "--connect" in p.stdout and "--vehicle" in p.stdout
+
+
+@pytest.mark.parametrize("name", list(SERVICE_MODULES))
+def test_service_alone_declares_its_token_and_stops_on_sigterm(name, router_endpoint, tmp_path):
+    session = zenoh.open(make_config("client", [router_endpoint]))
+    p = start_service(SERVICE_MODULES[name], router_endpoint, tmp_path / f"{name}.log")
+    try:
+        assert wait_token(session, name, 30), (tmp_path / f"{name}.log").read_text()
+        assert p.poll() is None
+        took = stop_within(p, 2.0)
+        assert p.returncode == 0, (tmp_path / f"{name}.log").read_text()
+        assert took < 2.0, f"{name} took {took:.2f} s to stop"
+    finally:
+        if p.poll() is None:
+            p.kill()
+        session.close()
+
+
+def test_bad_payloads_are_counted_and_the_service_keeps_running(router_endpoint, tmp_path):
+    session = zenoh.open(make_config("client", [router_endpoint]))
+    events: list[Event] = []
+    sub = session.declare_subscriber(
+        "rov/minerva/njord/events", lambda s: events.append(decode(s.payload.to_bytes(), Event))
+    )
+    p = start_service("services.njord_control", router_endpoint, tmp_path / "njord.log")
+    try:
+        assert wait_token(session, "njord", 30)
+        session.put("rov/minerva/verdandi/sensors", b"\x00\xffnot msgpack",
+                    congestion_control=zenoh.CongestionControl.BLOCK)
+        session.put("rov/minerva/verdandi/clock", msgpack.packb({"step": -1, "t_s": 0, "dt_s": 0.1, "lockstep": True}),
+                    congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.monotonic() + 10
+        while len(events) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        msgs = sorted(e.message for e in events if e.kind == "decode_error")
+        assert len(msgs) == 2
+        assert msgs[0].startswith("rov/minerva/verdandi/clock: field 'step'")
+        assert msgs[1].startswith("rov/minerva/verdandi/sensors: payload: not valid msgpack")
+        assert p.poll() is None
+        assert stop_within(p, 2.0) < 2.0 and p.returncode == 0
+    finally:
+        sub.undeclare()
+        if p.poll() is None:
+            p.kill()
+        session.close()
+
+
+def rov_run(out: Path, *extra: str) -> tuple[int, dict]:
+    p = subprocess.run([sys.executable, "-m", "services.cli", "run", str(TRANSIT_DEMO), "--out", str(out), *extra],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    summary = json.loads((out / "summary.json").read_text())
+    return p.returncode, summary
+
+
+def test_transit_demo_lockstep_completes_and_is_deterministic(tmp_path):
+    code1, s1 = rov_run(tmp_path / "a")
+    code2, s2 = rov_run(tmp_path / "b")
+    assert code1 == 0, s1
+    assert s1["completed"] is True and s1["end_state"] == "completed"
+    assert s1["final_position_error_m"] <= 1.0
+    assert s1["max_speed_mps"] <= 0.35
+    assert s1["plan"] == ["Launch", "Descent", "Transit", "Operation", "Transit", "Descent"]
+    assert [a["name"] for a in s1["actions"]] == s1["plan"]
+    assert s1["collisions"] == 0 and not any(s1["decode_errors"].values())
+    assert s1["messages"]["rov/minerva/verdandi/clock"] == s1["messages"]["rov/minerva/njord/thrusters"] + 1
+    for f in WALL_CLOCK_FIELDS:
+        s1.pop(f), s2.pop(f)
+    assert code2 == code1 and s2 == s1
+
+    _, s3 = rov_run(tmp_path / "c", "--seed", "7")
+    assert s3["seed"] == 7 and s3["completed"] and s3["final_position"] != s1["final_position"]
+
+
+def test_realtime_mode_through_a_running_router(router_endpoint, tmp_path):
+    code, s = rov_run(tmp_path / "rt", "--realtime", "30", "--connect", router_endpoint)
+    assert code == 0 and s["completed"], s
+    assert s["final_position_error_m"] <= 1.0
+    assert 15 <= s["real_time_factor"] <= 31  # paced by the wall clock, not by the services

@@ -1,0 +1,97 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common.scenario import ScenarioError, load_scenario, parse_scenario, scenario_schema
+from tests.conftest import ROOT, TRANSIT_DEMO
+
+GOOD = TRANSIT_DEMO.read_text()
+
+
+def test_transit_demo_loads():
+    sc = load_scenario(TRANSIT_DEMO)
+    assert sc.name == "transit_demo" and sc.seed == 1
+    assert (sc.vehicle.start.north, sc.vehicle.start.east, sc.vehicle.start.depth) == (7036892, 570128, 10)
+    assert sc.mission.end.depth == 0 and sc.world.seabed_depth == 40
+    assert sc.limits.sim_time_s == 1200
+
+
+def test_seed_override():
+    assert load_scenario(TRANSIT_DEMO, seed=99).seed == 99
+
+
+def test_unknown_key_names_file_line_and_field():
+    text = GOOD.replace("seabed_depth: 40", "seabed_dpth: 40")
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(text, "demo.yaml")
+    msg = str(e.value)
+    assert "world.seabed_dpth" in msg and "demo.yaml:" in msg
+    line = next(i for i, ln in enumerate(text.splitlines(), 1) if "seabed_dpth" in ln)
+    assert f"demo.yaml:{line}: world.seabed_dpth" in msg
+    assert "world.seabed_depth: Field required" in msg
+
+
+def test_bad_value_names_field():
+    text = GOOD.replace("depth: 15}", "depth: -15}")
+    with pytest.raises(ScenarioError, match=r"mission\.operation_site\.depth: Input should be greater than or equal"):
+        parse_scenario(text, "x.yaml")
+
+
+def test_below_seabed():
+    text = GOOD.replace("seabed_depth: 40", "seabed_depth: 12")
+    with pytest.raises(ScenarioError, match="operation_site.depth 15.0 is at or below the seabed"):
+        parse_scenario(text, "x.yaml")
+
+
+def test_yaml_syntax_error_has_line():
+    with pytest.raises(ScenarioError, match=r"x\.yaml:\d+: not valid YAML"):
+        parse_scenario("name: [unclosed\nseed: 1\n", "x.yaml")
+
+
+def test_not_a_mapping():
+    with pytest.raises(ScenarioError, match="must be a mapping"):
+        parse_scenario("- 1\n- 2\n", "x.yaml")
+
+
+def test_operations_and_events_not_yet_supported_are_rejected_clearly():
+    with pytest.raises(ScenarioError, match="mission.operations: Value error, local operations"):
+        parse_scenario(GOOD.replace("operations: []", "operations: [{mapping: {}}]"), "x")
+    with pytest.raises(ScenarioError, match="events: Value error, scenario events are not implemented"):
+        parse_scenario(GOOD.replace("events: []", "events: [{at_s: 1, event: low_battery}]"), "x")
+
+
+def test_duplicate_obstacle_ids():
+    text = GOOD.replace(
+        "obstacles: []",
+        "obstacles: [{id: 1, north: 0, east: 0, depth: 5, diameter: 1}, {id: 1, north: 1, east: 0, depth: 5, diameter: 1}]",
+    )
+    with pytest.raises(ScenarioError, match=r"repeated: \[1\]"):
+        parse_scenario(text, "x")
+
+
+def test_missing_file():
+    with pytest.raises(ScenarioError, match="cannot read scenario"):
+        load_scenario("/nonexistent/none.yaml")
+
+
+def test_schema_is_json_with_the_top_level_fields():
+    s = json.loads(scenario_schema())
+    assert {"name", "seed", "vehicle", "mission", "world", "events", "limits"} <= set(s["properties"])
+
+
+def test_rov_run_bad_input_exits_2_naming_the_field(tmp_path: Path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(GOOD.replace("heading: 0}", "heading: north}"))
+    p = subprocess.run([sys.executable, "-m", "services.cli", "run", str(bad), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert p.returncode == 2
+    assert f"{bad}:3: vehicle.start.heading" in p.stderr
+
+
+def test_rov_schema_command():
+    p = subprocess.run([sys.executable, "-m", "services.cli", "schema", "scenario"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=60)
+    assert p.returncode == 0 and "operation_site" in json.loads(p.stdout)["properties"]["mission"]["$ref"] + p.stdout
