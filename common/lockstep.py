@@ -71,9 +71,7 @@ class Inbox:
                     return missing
                 self._cond.wait(left)
 
-    def wait_step(
-        self, needs: dict[str, int], companions: dict[str, tuple[str, ...]], timeout: float
-    ) -> list[str]:
+    def wait_step(self, needs: dict[str, int], companions: dict[str, tuple[str, ...]], timeout: float) -> list[str]:
         """Like :meth:`wait_all`, then also wait for the data each ack in ``needs`` announces: for an
         ack name in ``companions``, those of its listed inputs that the ack's ``published`` names."""
         deadline = time.monotonic() + timeout

@@ -122,17 +122,39 @@ class Scenario(_Strict):
             raise ValueError("scenario events are not implemented yet; use []")
         return v
 
-    @model_validator(mode="after")
-    def _inside_water(self) -> Scenario:
-        sb = self.world.seabed_depth
-        for name, p in (
-            ("vehicle.start", self.vehicle.start),
-            ("mission.operation_site", self.mission.operation_site),
-            ("mission.end", self.mission.end),
-        ):
-            if p.depth >= sb:
-                raise ValueError(f"{name}.depth {p.depth} is at or below the seabed ({sb} m)")
-        return self
+
+def semantic_problems(sc: Scenario) -> list[tuple[tuple[str | int, ...], str]]:
+    """Checks across fields, each with the location it concerns: positions in the water and clear of
+    the obstacles, obstacles in the water, a vehicle file that loads."""
+    from common.vehicle import VehicleError, load_vehicle
+
+    out: list[tuple[tuple[str | int, ...], str]] = []
+    sb = sc.world.seabed_depth
+    try:
+        load_vehicle(sc.vehicle.model)
+    except VehicleError as exc:
+        out.append((("vehicle", "model"), str(exc)))
+    points = (
+        (("vehicle", "start"), sc.vehicle.start),
+        (("mission", "operation_site"), sc.mission.operation_site),
+        (("mission", "end"), sc.mission.end),
+    )
+    for loc, p in points:
+        if p.depth >= sb:
+            out.append(((*loc, "depth"), f"depth {p.depth} is at or below the seabed ({sb} m)"))
+        for o in sc.world.obstacles:
+            gap = ((p.north - o.north) ** 2 + (p.east - o.east) ** 2 + (p.depth - o.depth) ** 2) ** 0.5
+            if gap <= o.diameter / 2:
+                out.append((loc, f"lies inside obstacle {o.id}"))
+    for i, o in enumerate(sc.world.obstacles):
+        if not 0.0 <= o.depth <= sb:
+            out.append(
+                (
+                    ("world", "obstacles", i, "depth"),
+                    f"obstacle {o.id} at depth {o.depth} is not in the water (0..{sb} m)",
+                )
+            )
+    return out
 
 
 class ScenarioError(ValueError):
@@ -167,16 +189,19 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: a scenario must be a mapping of fields, got {type(data).__name__}")
     try:
-        return Scenario.model_validate(data)
+        sc = Scenario.model_validate(data)
+        problems = semantic_problems(sc)
     except ValidationError as exc:
-        lines = []
-        root = yaml.compose(text)
-        for e in exc.errors():
-            loc = tuple(e["loc"])
-            field = ".".join(map(str, loc)) or "(top level)"
-            ln = _line_of(root, loc)
-            lines.append(f"{source}{f':{ln}' if ln else ''}: {field}: {e['msg']}")
-        raise ScenarioError("\n".join(lines)) from None
+        problems = [(tuple(e["loc"]), e["msg"]) for e in exc.errors()]
+    if not problems:
+        return sc
+    root = yaml.compose(text)
+    lines = []
+    for loc, msg in problems:
+        field = ".".join(map(str, loc)) or "(top level)"
+        ln = _line_of(root, loc)
+        lines.append(f"{source}{f':{ln}' if ln else ''}: {field}: {msg}")
+    raise ScenarioError("\n".join(lines))
 
 
 def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:

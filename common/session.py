@@ -121,9 +121,7 @@ class Node:
     def publisher(self, model: type[M], service: str | None = None) -> Callable[[M], None]:
         """A put function for ``model``'s topic. Congestion control BLOCK: in this system a lost
         command or tick is a bug, never an acceptable drop."""
-        pub = self.session.declare_publisher(
-            self.key(model, service), congestion_control=zenoh.CongestionControl.BLOCK
-        )
+        pub = self.session.declare_publisher(self.key(model, service), congestion_control=zenoh.CongestionControl.BLOCK)
         self._decl.append(pub)
 
         def put(msg: M) -> None:
@@ -153,7 +151,9 @@ class Node:
             except Exception:  # a handler bug must not kill zenoh's thread silently
                 self.log.exception("handler for %s failed", topic)
 
-        ke = key_expr or self.key(model, service if service is not None else ("*" if "{service}" in model.KEY else None))
+        ke = key_expr or self.key(
+            model, service if service is not None else ("*" if "{service}" in model.KEY else None)
+        )
         self._decl.append(self.session.declare_subscriber(ke, on_sample))
 
     def event(self, kind: str, message: str = "", t_s: float = 0.0, step: int | None = None, **data: Any) -> None:
@@ -170,9 +170,7 @@ class Node:
     def declare_alive(self) -> None:
         """Announce readiness: declare this after every subscriber, so a peer that sees the token can
         rely on our routes existing."""
-        self._token = self.session.liveliness().declare_token(
-            ALIVE.format(vehicle=self.vehicle, service=self.service)
-        )
+        self._token = self.session.liveliness().declare_token(ALIVE.format(vehicle=self.vehicle, service=self.service))
         self.log.info("ready: liveliness token %s", ALIVE.format(vehicle=self.vehicle, service=self.service))
 
     def install_signal_handlers(self) -> None:
@@ -290,16 +288,36 @@ def serve_scenario(node: Node, scenario: Any) -> None:
     node._decl.append(node.session.declare_queryable(SCENARIO_KEY.format(vehicle=node.vehicle), on_query))
 
 
-def scenario_from_args(node: Node, args: argparse.Namespace, timeout_s: float = 60.0) -> Any:
-    """The scenario from ``--scenario`` or, without it, from Verdandi's queryable (retrying until
-    Verdandi is up). Raises ScenarioError on a bad file or reply."""
+class StartError(Exception):
+    """A service cannot start; ``code`` is its exit status (2 bad input, 1 anything else)."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def start_node(
+    service: str, args: argparse.Namespace, log: logging.Logger, fetch_timeout_s: float = 60.0
+) -> tuple[Node, Any]:
+    """Open the service's session and get its scenario: from ``--scenario`` (read before any network,
+    so a bad file is reported even with no router), or else from Verdandi's queryable, retrying until
+    Verdandi answers. Raises StartError with a clear message."""
     from common.scenario import Scenario, ScenarioError, load_scenario
 
-    if args.scenario:
-        return load_scenario(args.scenario, args.seed)
+    try:
+        sc = load_scenario(args.scenario, args.seed) if args.scenario else None
+    except ScenarioError as exc:
+        raise StartError(2, str(exc)) from None
+    try:
+        node = Node(service, args, log)
+    except zenoh.ZError as exc:
+        where = ", ".join(args.connect or _env_list("ROV_CONNECT") or [DEFAULT_CONNECT])
+        raise StartError(1, f"cannot open a zenoh session ({args.mode}, connect {where}): {exc}") from None
+    if sc is not None:
+        return node, sc
     ke = SCENARIO_KEY.format(vehicle=node.vehicle)
-    deadline = time.monotonic() + timeout_s
-    node.log.info("no --scenario: asking Verdandi on %s", ke)
+    deadline = time.monotonic() + fetch_timeout_s
+    log.info("no --scenario: asking Verdandi on %s", ke)
     while time.monotonic() < deadline and not node.stop.is_set():
         for reply in node.session.get(ke, timeout=2.0):
             if reply.ok is None:
@@ -307,10 +325,12 @@ def scenario_from_args(node: Node, args: argparse.Namespace, timeout_s: float = 
             try:
                 sc = Scenario.model_validate_json(reply.ok.payload.to_bytes())
             except ValueError as exc:
-                raise ScenarioError(f"{ke}: Verdandi's scenario does not validate: {exc}") from None
-            return sc.model_copy(update={"seed": args.seed}) if args.seed is not None else sc
+                node.close()
+                raise StartError(2, f"{ke}: Verdandi's scenario does not validate: {exc}") from None
+            return node, (sc.model_copy(update={"seed": args.seed}) if args.seed is not None else sc)
         time.sleep(0.2)
-    raise ScenarioError(f"{ke}: no scenario from Verdandi within {timeout_s:.0f} s (give --scenario)")
+    node.close()
+    raise StartError(1, f"{ke}: no scenario from Verdandi within {fetch_timeout_s:.0f} s (give --scenario)")
 
 
 # ---------------------------------------------------------------- the lockstep loop of a service

@@ -103,8 +103,14 @@ class MissionMonitor:
             self.replans.append({"t_s": e.t_s, "reason": e.message})
         elif e.kind == "collision":
             self.collisions.append(
-                {"t_s": e.t_s, "what": e.data.get("what"), "obstacle_id": e.data.get("obstacle_id"),
-                 "north": e.data.get("north"), "east": e.data.get("east"), "depth": e.data.get("depth")}
+                {
+                    "t_s": e.t_s,
+                    "what": e.data.get("what"),
+                    "obstacle_id": e.data.get("obstacle_id"),
+                    "north": e.data.get("north"),
+                    "east": e.data.get("east"),
+                    "depth": e.data.get("depth"),
+                }
             )
 
     def end_state(self) -> tuple[str, str]:
@@ -115,14 +121,14 @@ class MissionMonitor:
             return "timed_out", reason
         return "failed", reason
 
-    def summary(self, wall_time_s: float, startup_s: float, extra_errors: dict[str, int] | None = None) -> dict[str, Any]:
+    def summary(
+        self, wall_time_s: float, startup_s: float, extra_errors: dict[str, int] | None = None
+    ) -> dict[str, Any]:
         with self.lock:
             end_state, reason = self.end_state()
             end = self.scenario.mission.end
             tr = self.last_truth
-            final_err = (
-                math.dist((tr.north, tr.east, tr.depth), (end.north, end.east, end.depth)) if tr else None
-            )
+            final_err = math.dist((tr.north, tr.east, tr.depth), (end.north, end.east, end.depth)) if tr else None
             stepping = (
                 self.final_clock_wall - self.first_clock_wall
                 if self.final_clock_wall is not None and self.first_clock_wall is not None
@@ -148,7 +154,8 @@ class MissionMonitor:
                 "collision_events": self.collisions,
                 "final_position": (
                     {"north": round(tr.north, 4), "east": round(tr.east, 4), "depth": round(tr.depth, 4)}
-                    if tr else None
+                    if tr
+                    else None
                 ),
                 "final_position_error_m": round(final_err, 4) if final_err is not None else None,
                 "max_speed_mps": round(self.max_speed, 4),

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -21,7 +22,7 @@ import zenoh
 from common.codec import DecodeError, decode
 from common.messages import model_for_key
 from common.scenario import Scenario, ScenarioError, load_scenario
-from common.session import make_config
+from common.session import ALIVE, make_config
 from services.monitor import MissionMonitor
 
 SERVICE_MODULES = {
@@ -94,6 +95,109 @@ def _quiesce(monitor: MissionMonitor, quiet_s: float = 0.3, max_s: float = 3.0) 
         time.sleep(quiet_s)
 
 
+def attach_monitor(session: zenoh.Session, vehicle: str, monitor: MissionMonitor) -> zenoh.Subscriber:
+    """Count and fold every sample on rov/<vehicle>/** into ``monitor``."""
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        ke = str(sample.key_expr)
+        monitor.count(ke)
+        model = model_for_key(ke)
+        if model is None:
+            return
+        try:
+            monitor.feed(decode(sample.payload.to_bytes(), model, ke), time.monotonic())
+        except DecodeError:
+            monitor.bad_payload("monitor")
+
+    return session.declare_subscriber(f"rov/{vehicle}/**", on_sample)
+
+
+def _finish(
+    monitor: MissionMonitor, out: Path, t_start: float, aborted: str | None, say: Callable[..., None], **extra: object
+) -> dict[str, object]:
+    """Write DIR/summary.json and print the outcome."""
+    startup = (monitor.first_clock_wall or time.monotonic()) - t_start
+    summary = monitor.summary(time.monotonic() - t_start, startup)
+    if aborted:
+        summary["end_state"], summary["completed"] = "failed", False
+        summary["end_reason"] = f"aborted: {aborted}"
+    summary.update(extra)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    rtf = summary["real_time_factor"]
+    say(monitor.progress())
+    say(
+        f"{summary['end_state']} ({summary['end_reason']}); sim {summary['sim_time_s']} s, "
+        f"wall {summary['wall_time_s']} s{f', {rtf}x real time' if rtf else ''}; "
+        f"final position error {summary['final_position_error_m']} m; summary {out / 'summary.json'}"
+    )
+    return summary
+
+
+class _Signals:
+    """SIGINT/SIGTERM end the wait for the run (and are restored afterwards)."""
+
+    def __init__(self, monitor: MissionMonitor) -> None:
+        self.hit = threading.Event()
+        self._old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+        def on_signal(_s: int, _f: object) -> None:
+            self.hit.set()
+            monitor.finished.set()
+
+        for sig in self._old:
+            signal.signal(sig, on_signal)
+
+    def restore(self) -> None:
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+
+
+def watch_mission(
+    scenario_path: str,
+    out_dir: str,
+    connect: str,
+    seed: int | None = None,
+    vehicle: str = "minerva",
+    quiet: bool = False,
+) -> int:
+    """`rov monitor`: attach to a running system, follow one run, write its summary. Declares the
+    liveliness token rov/<vehicle>/monitor/alive once subscribed, so Verdandi can wait for it
+    (``--also-wait monitor``) and no message of the run is missed."""
+    say = (lambda *_a: None) if quiet else (lambda *a: print(*a, flush=True))
+    try:
+        scenario = load_scenario(scenario_path, seed)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    monitor = MissionMonitor(scenario)
+    signals = _Signals(monitor)
+    t_start = time.monotonic()
+    try:
+        session = _open_client(connect, 3600.0)
+    except zenoh.ZError as exc:
+        print(f"error: cannot reach the zenoh router at {connect}: {exc}", file=sys.stderr)
+        signals.restore()
+        return 1
+    try:
+        sub = attach_monitor(session, vehicle, monitor)
+        token = session.liveliness().declare_token(ALIVE.format(vehicle=vehicle, service="monitor"))
+        say(f"rov monitor: following {scenario.name} on {connect}")
+        last = 0.0
+        while not monitor.finished.wait(0.25):
+            if time.monotonic() - last >= 1.0 and monitor.first_clock_wall is not None:
+                say(monitor.progress())
+                last = time.monotonic()
+        _quiesce(monitor)
+        token.undeclare()
+        sub.undeclare()
+        summary = _finish(monitor, Path(out_dir), t_start, "interrupted" if signals.hit.is_set() else None, say)
+        return 0 if summary["completed"] else 1
+    finally:
+        session.close()
+        signals.restore()
+
+
 def run_mission(
     scenario_path: str,
     out_dir: str,
@@ -129,30 +233,10 @@ def run_mission(
     monitor = MissionMonitor(scenario)
     code = 1
     summary: dict[str, object] | None = None
-    interrupted = threading.Event()
-    old_handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def on_signal(_s: int, _f: object) -> None:
-        interrupted.set()
-        monitor.finished.set()
-
-    for s in old_handlers:
-        signal.signal(s, on_signal)
+    signals = _Signals(monitor)
     try:
         session = _open_client(endpoint, 10.0)
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            ke = str(sample.key_expr)
-            monitor.count(ke)
-            model = model_for_key(ke)
-            if model is None:
-                return
-            try:
-                monitor.feed(decode(sample.payload.to_bytes(), model, ke), time.monotonic())
-            except DecodeError:
-                monitor.bad_payload("monitor")
-
-        sub = session.declare_subscriber(f"rov/{vehicle}/**", on_sample)
+        sub = attach_monitor(session, vehicle, monitor)
         common = ["--connect", endpoint, "--vehicle", vehicle]
         seed_args = ["--seed", str(seed)] if seed is not None else []
         for name, module in SERVICE_MODULES.items():
@@ -162,37 +246,25 @@ def run_mission(
             procs.append(_spawn(name, argv, logdir))
         limit = wall_timeout_s or max(120.0, 4.0 * scenario.limits.sim_time_s / (realtime or 1.0))
         last_print = 0.0
-        crashed: str | None = None
+        aborted: str | None = None
         while not monitor.finished.wait(0.25):
             now = time.monotonic()
             dead = [p for p in procs + ([router] if router else []) if p.popen.poll() is not None]
             if dead:
-                crashed = ", ".join(f"{p.name} (exit {p.popen.returncode})" for p in dead)
+                aborted = ", ".join(f"{p.name} (exit {p.popen.returncode})" for p in dead)
                 break
             if now - t_start > limit:
-                crashed = f"wall-clock limit {limit:.0f} s"
+                aborted = f"wall-clock limit {limit:.0f} s"
                 break
             if now - last_print >= 1.0 and monitor.first_clock_wall is not None:
                 say(monitor.progress())
                 last_print = now
         _quiesce(monitor)  # the last events of the final step may still be on their way
-        startup = (monitor.first_clock_wall or time.monotonic()) - t_start
-        if interrupted.is_set():
-            crashed = crashed or "interrupted"
+        if signals.hit.is_set():
+            aborted = aborted or "interrupted"
         codes = _stop(procs)
         sub.undeclare()
-        summary = monitor.summary(time.monotonic() - t_start, startup)
-        if crashed:
-            summary["end_state"], summary["completed"] = "failed", False
-            summary["end_reason"] = f"aborted: {crashed}"
-        summary["exit_codes"] = codes
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        say(monitor.progress())
-        say(
-            f"rov run: {summary['end_state']} ({summary['end_reason']}); sim {summary['sim_time_s']} s, "
-            f"wall {summary['wall_time_s']} s, {summary['real_time_factor']}x real time; "
-            f"final position error {summary['final_position_error_m']} m; summary {out / 'summary.json'}"
-        )
+        summary = _finish(monitor, out, t_start, aborted, lambda *a: say("rov run:", *a), exit_codes=codes)
         code = 0 if summary["completed"] else 1
     except zenoh.ZError as exc:
         print(f"error: cannot reach the zenoh router at {endpoint}: {exc}", file=sys.stderr)
@@ -203,6 +275,5 @@ def run_mission(
             session.close()
         if router is not None:
             _stop([router])
-        for s, h in old_handlers.items():
-            signal.signal(s, h)
+        signals.restore()
     return code, summary

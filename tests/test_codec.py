@@ -27,17 +27,60 @@ def _m(v: float, valid: bool = True) -> Measurement:
 
 
 SAMPLES = [
-    Sensors(step=3, t_s=0.3, depth=_m(10.0), altitude=_m(math.nan, False), heading=_m(0.1), yaw_rate=_m(0.0),
-            north=_m(7036892.0), east=_m(570128.0), surge=_m(0.2), sway=_m(0.0)),
-    GroundTruth(step=1, t_s=0.1, north=1, east=2, depth=3, heading=0.5, u=0.1, v=0, w=0, r=0, speed=0.1,
-                altitude=30, thrust=[1, 2, 3, 4, 5]),
+    Sensors(
+        step=3,
+        t_s=0.3,
+        depth=_m(10.0),
+        altitude=_m(math.nan, False),
+        heading=_m(0.1),
+        yaw_rate=_m(0.0),
+        north=_m(7036892.0),
+        east=_m(570128.0),
+        surge=_m(0.2),
+        sway=_m(0.0),
+    ),
+    GroundTruth(
+        step=1,
+        t_s=0.1,
+        north=1,
+        east=2,
+        depth=3,
+        heading=0.5,
+        u=0.1,
+        v=0,
+        w=0,
+        r=0,
+        speed=0.1,
+        altitude=30,
+        thrust=[1, 2, 3, 4, 5],
+    ),
     Clock(step=7, t_s=0.7, dt_s=0.1, lockstep=True),
     ThrusterCommand(step=2, t_s=0.2, rpm=[100.0, -20.0, 0.0, 3.5, 1500.0], saturated=True),
     NavEstimate(step=2, t_s=0.2, north=1, east=2, depth=3, heading=0, u=0, v=0, w=0, r=0, quality=1.0),
-    Setpoint(step=4, t_s=0.4, action="Transit", north=1, east=2, depth=15, heading=-3.0, surge=0.3,
-             layer="reactive", behaviour="obstacle_avoidance"),
-    MissionStatus(step=5, t_s=0.5, state="running", action="Descent", layer="deliberative", plan=["Launch"],
-                  plan_index=0, north=1, east=2, depth=3),
+    Setpoint(
+        step=4,
+        t_s=0.4,
+        action="Transit",
+        north=1,
+        east=2,
+        depth=15,
+        heading=-3.0,
+        surge=0.3,
+        layer="reactive",
+        behaviour="obstacle_avoidance",
+    ),
+    MissionStatus(
+        step=5,
+        t_s=0.5,
+        state="running",
+        action="Descent",
+        layer="deliberative",
+        plan=["Launch"],
+        plan_index=0,
+        north=1,
+        east=2,
+        depth=3,
+    ),
     ObstacleReport(step=6, t_s=0.6, detected=True, north=1, east=2, depth=3, diameter=1.5, obstacle_id=2),
     Ack(service="njord", step=9),
     Event(source="frigg", kind="action_started", t_s=1.0, data={"action": "Launch", "n": 3}),
@@ -95,7 +138,7 @@ def test_nan_allowed_in_measurement_but_not_in_commands():
         decode(msgpack.packb(bad), Setpoint, "sp")
     bad = SAMPLES[3].model_dump()
     bad["rpm"][0] = math.inf
-    with pytest.raises(DecodeError, match="rpm.0"):
+    with pytest.raises(DecodeError, match=r"rpm\.0"):
         decode(msgpack.packb(bad), ThrusterCommand, "thr")
 
 

@@ -11,6 +11,7 @@ import importlib
 import importlib.metadata
 import importlib.util
 import io
+import json
 import re
 import shlex
 import signal
@@ -30,6 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 COMPOSE = REPO / "docker-compose.yml"
 DOCKERFILE = REPO / "Dockerfile"
 ROUTER = "router"
+MONITOR = "monitor"
 ROUTER_ENDPOINT = "tcp/router:7447"
 ZENOH_IMAGE = "eclipse/zenoh"
 MIN_PYTHON = (3, 11)
@@ -60,8 +62,7 @@ def command_list(cmd: Any) -> list[str]:
 def _has_main(module: str) -> bool:
     try:
         return (
-            importlib.util.find_spec(module) is not None
-            and importlib.util.find_spec(f"{module}.__main__") is not None
+            importlib.util.find_spec(module) is not None and importlib.util.find_spec(f"{module}.__main__") is not None
         )
     except (ImportError, ValueError):  # a missing parent package, or a plain module with no submodules
         return False
@@ -106,13 +107,48 @@ def check_command(name: str, cmd: Any, repo: Path = REPO) -> tuple[list[str], An
     return problems, ns
 
 
+def monitor_problems(svc: Any, verdandi: Any, repo: Path = REPO) -> list[str]:
+    """The monitor runs `rov monitor` (a real subcommand) on the same scenario, and Verdandi waits for it."""
+    from services.cli import build_parser
+
+    if not isinstance(svc, dict):
+        return []
+    try:
+        argv = command_list(svc.get("command"))
+    except TypeError as exc:
+        return [f"{MONITOR}: {exc}"]
+    if argv[:2] != ["rov", "monitor"]:
+        return [f"{MONITOR}: command must be `rov monitor ...`, got {argv!r}"]
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            ns = build_parser().parse_args(argv[1:])
+    except SystemExit:
+        return [f"{MONITOR}: arguments do not parse: {err.getvalue().strip()}"]
+    problems = []
+    if ns.connect != ROUTER_ENDPOINT:
+        problems.append(f"{MONITOR}: does not connect to {ROUTER_ENDPOINT}")
+    if ROUTER not in (svc.get("depends_on") or []):
+        problems.append(f"{MONITOR}: does not depend on {ROUTER}")
+    if not (repo / ns.scenario).is_file():
+        problems.append(f"{MONITOR}: scenario {ns.scenario} does not exist in the repository")
+    if verdandi is not None:
+        if ns.scenario != verdandi.scenario:
+            problems.append(f"{MONITOR}: scenario {ns.scenario} differs from verdandi's {verdandi.scenario}")
+        if MONITOR not in verdandi.also_wait:
+            problems.append(
+                f"verdandi does not wait for the {MONITOR} (--also-wait {MONITOR}): it could miss the start"
+            )
+    return problems
+
+
 def compose_problems(compose: dict[str, Any], repo: Path = REPO) -> list[str]:
     """Everything wrong with a parsed docker-compose.yml; an empty list means it is right."""
     services = compose.get("services")
     if not isinstance(services, dict):
         return ["no services mapping"]
     problems = []
-    expected = {ROUTER, *SERVICE_MODULES}
+    expected = {ROUTER, MONITOR, *SERVICE_MODULES}
     if set(services) != expected:
         problems.append(
             f"services are {sorted(services)}; expected exactly {sorted(expected)}"
@@ -153,9 +189,8 @@ def compose_problems(compose: dict[str, Any], repo: Path = REPO) -> list[str]:
         if ns is not None:
             parsed[name] = ns
 
-    images = {
-        svc.get("image") for n, svc in services.items() if n in SERVICE_MODULES and isinstance(svc, dict)
-    }
+    problems += monitor_problems(services.get(MONITOR), parsed.get("verdandi"), repo)
+    images = {svc.get("image") for n, svc in services.items() if n in SERVICE_MODULES and isinstance(svc, dict)}
     if len(images) > 1:
         problems.append(f"the four services use different images {sorted(map(str, images))}; build one")
     if "verdandi" in parsed:
@@ -174,9 +209,7 @@ def dockerfile_problems(text: str) -> list[str]:
     """Everything wrong with the Dockerfile's text: a python >= 3.11 base, pip install of the project,
     WORKDIR /app, scenarios in the image, no entrypoint."""
     lines = [
-        ln.strip()
-        for ln in text.replace("\\\n", " ").splitlines()
-        if ln.strip() and not ln.lstrip().startswith("#")
+        ln.strip() for ln in text.replace("\\\n", " ").splitlines() if ln.strip() and not ln.lstrip().startswith("#")
     ]
     instr = [(ln.split(None, 1)[0].upper(), ln.split(None, 1)[1] if " " in ln else "") for ln in lines]
     problems = []
@@ -291,7 +324,22 @@ MUTATIONS = {
     ),
     "no build": (lambda s: s["vslam"].pop("build"), "not built from the repository root"),
     "missing service": (lambda s: s.pop("njord"), "missing ['njord']"),
-    "extra service": (lambda s: s.update(monitor=copy.deepcopy(s["frigg"])), "extra ['monitor']"),
+    "extra service": (lambda s: s.update(recorder=copy.deepcopy(s["frigg"])), "extra ['recorder']"),
+    "monitor not rov monitor": (
+        lambda s: s["monitor"].update(command=["rov", "monitr", "--scenario", "scenarios/transit_demo.yaml"]),
+        "command must be `rov monitor",
+    ),
+    "monitor bad flag": (
+        lambda s: s["monitor"].update(command=[*command_list(s["monitor"]["command"]), "--sed", "3"]),
+        "monitor: arguments do not parse",
+    ),
+    "monitor other endpoint": (lambda s: _set_arg(s["monitor"], "--connect", "tcp/x:1"), "monitor: does not connect"),
+    "verdandi does not wait for the monitor": (
+        lambda s: s["verdandi"].update(
+            command=[a for a in command_list(s["verdandi"]["command"]) if a not in ("--also-wait", "monitor")]
+        ),
+        "does not wait for the monitor",
+    ),
     "router latest": (lambda s: s["router"].update(image="eclipse/zenoh:latest"), "not pinned"),
     "router untagged": (lambda s: s["router"].update(image="eclipse/zenoh"), "not pinned"),
     "router other minor": (lambda s: s["router"].update(image="eclipse/zenoh:0.11.0"), "does not match"),
@@ -309,9 +357,7 @@ def test_compose_checker_rejects(mutation: str) -> None:
 
 
 def test_compose_checker_rejects_invalid_scenario(tmp_path: Path) -> None:
-    text = (
-        (REPO / "scenarios" / "transit_demo.yaml").read_text().replace("seabed_depth: 40", "seabed_depth: 12")
-    )
+    text = (REPO / "scenarios" / "transit_demo.yaml").read_text().replace("seabed_depth: 40", "seabed_depth: 12")
     bad = tmp_path / "shallow.yaml"
     bad.write_text(text)
     problems = compose_problems(_mutated(lambda s: _set_arg(s["vslam"], "--scenario", str(bad))))
@@ -376,11 +422,18 @@ def test_compose_commands_complete_transit_demo(tmp_path: Path) -> None:
         for name in ("verdandi", "njord", "frigg", "vslam"):
             argv = [endpoint if a == ROUTER_ENDPOINT else a for a in command_list(services[name]["command"])]
             spawn(name, [sys.executable, *argv[1:]])
+        margv = [endpoint if a == ROUTER_ENDPOINT else a for a in command_list(services[MONITOR]["command"])]
+        margv[margv.index("--out") + 1] = str(tmp_path / "monitor-out")
+        spawn(MONITOR, [sys.executable, "-m", "services.cli", *margv[1:]])
         time.sleep(1.0)
         spawn(ROUTER, [sys.executable, "-m", "services.cli", "router", "--listen", endpoint])
         code = procs["verdandi"].wait(timeout=180)
         out = logs["verdandi"].read_text()
         assert code == 0, out
+        assert procs[MONITOR].wait(timeout=30) == 0, logs[MONITOR].read_text()
+        summary = json.loads((tmp_path / "monitor-out" / "summary.json").read_text())
+        assert summary["completed"] and summary["final_position_error_m"] <= 1.0, summary
+        assert summary["messages"]["rov/minerva/verdandi/clock"] == summary["messages"]["rov/minerva/njord/ack"] + 1
         assert "all services up; lockstep" in out, out
         assert "run finished" in out and "mission completed" in out, out
         for name in ("njord", "frigg", "vslam"):

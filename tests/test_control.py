@@ -1,5 +1,6 @@
 """Njord's pure control chain, open and closed loop (Verdandi's dynamics called in-process)."""
 
+import itertools
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ from common.mathutil import bearing, body_to_ned, ned_to_body, wrap_angle
 from common.messages import Measurement, Sensors, Setpoint
 from common.scenario import load_scenario
 from common.vehicle import load_vehicle
-from services.njord_control.control import Allocator, Controller, Observer, Reference, guide, GuidanceLimits
+from services.njord_control.control import Allocator, Controller, GuidanceLimits, Observer, Reference, guide
 from services.verdandi_sim.sim import Simulator
 from tests.conftest import TRANSIT_DEMO
 
@@ -73,14 +74,19 @@ def test_guidance_respects_speed_and_stops_on_target():
 
 
 def closed_loop(setpoint: Setpoint, seconds: float, start_heading_deg: float = 0.0):
-    sc = SC.model_copy(update={"vehicle": SC.vehicle.model_copy(update={
-        "start": SC.vehicle.start.model_copy(update={"heading": start_heading_deg})})})
+    sc = SC.model_copy(
+        update={
+            "vehicle": SC.vehicle.model_copy(
+                update={"start": SC.vehicle.start.model_copy(update={"heading": start_heading_deg})}
+            )
+        }
+    )
     sim = Simulator(sc, V)
     ctl = Controller(V, V.net_buoyancy_n, sc.sim.step_s)
     trace = []
     for _ in range(round(seconds / sc.sim.step_s)):
         sens, truth = sim.outputs()
-        nav, rpm, _ = ctl.step(sens, setpoint)
+        _, rpm, _ = ctl.step(sens, setpoint)
         trace.append((truth, ctl.ref))
         sim.advance(tuple(rpm))
     return trace
@@ -88,8 +94,9 @@ def closed_loop(setpoint: Setpoint, seconds: float, start_heading_deg: float = 0
 
 def test_closed_loop_transit_20m_settles_without_overshoot():
     s0 = SC.vehicle.start
-    sp = Setpoint(step=0, t_s=0, action="Transit", north=s0.north + 20, east=s0.east, depth=s0.depth,
-                  heading=0.0, surge=0.3)
+    sp = Setpoint(
+        step=0, t_s=0, action="Transit", north=s0.north + 20, east=s0.east, depth=s0.depth, heading=0.0, surge=0.3
+    )
     trace = closed_loop(sp, 150)
     final = trace[-1][0]
     assert math.hypot(final.north - sp.north, final.east - sp.east) < 1.0
@@ -99,11 +106,19 @@ def test_closed_loop_transit_20m_settles_without_overshoot():
 
 def test_heading_across_pi_takes_the_short_way():
     s0 = SC.vehicle.start
-    sp = Setpoint(step=0, t_s=0, action="StationKeeping", north=s0.north, east=s0.east, depth=s0.depth,
-                  heading=math.radians(-170), surge=0.0)
+    sp = Setpoint(
+        step=0,
+        t_s=0,
+        action="StationKeeping",
+        north=s0.north,
+        east=s0.east,
+        depth=s0.depth,
+        heading=math.radians(-170),
+        surge=0.0,
+    )
     trace = closed_loop(sp, 60, start_heading_deg=170)
     headings = [math.degrees(t.heading) % 360 for t, _ in trace]
     assert all(165 <= h <= 195 for h in headings)  # never swings through 0 deg
     assert abs(wrap_angle(trace[-1][0].heading - sp.heading)) < math.radians(2)
     refs = [r.psi for _, r in trace]
-    assert max(abs(wrap_angle(b - a)) for a, b in zip(refs, refs[1:])) < math.radians(1.0)
+    assert max(abs(wrap_angle(b - a)) for a, b in itertools.pairwise(refs)) < math.radians(1.0)

@@ -15,9 +15,9 @@ P = plant_params(V, net_buoyancy_n=0.0)
 M11 = 460 + 293  # rigid-body plus added mass in surge
 
 
-def run(s: State, rpm: tuple[float, ...], seconds: float, env: Environment = Environment(), p=P, dt=0.01) -> State:
+def run(s: State, rpm: tuple[float, ...], seconds: float, env: Environment | None = None, p=P, dt=0.01) -> State:
     for _ in range(round(seconds / dt)):
-        s = step(s, rpm, env, p, dt)
+        s = step(s, rpm, env or Environment(), p, dt)
     return s
 
 

@@ -27,7 +27,9 @@ pytestmark = pytest.mark.integration
 def start_service(module: str, endpoint: str, log: Path, *extra: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
         [sys.executable, "-m", module, "--scenario", str(TRANSIT_DEMO), "--connect", endpoint, *extra],
-        stdout=log.open("wb"), stderr=subprocess.STDOUT, cwd=ROOT,
+        stdout=log.open("wb"),
+        stderr=subprocess.STDOUT,
+        cwd=ROOT,
     )
 
 
@@ -58,8 +60,9 @@ def stop_within(p: subprocess.Popen[bytes], seconds: float) -> float:
 
 @pytest.mark.parametrize("name", list(SERVICE_MODULES))
 def test_service_help(name):
-    p = subprocess.run([sys.executable, "-m", SERVICE_MODULES[name], "--help"], capture_output=True, text=True,
-                       cwd=ROOT, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", SERVICE_MODULES[name], "--help"], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
     assert p.returncode == 0 and "--connect" in p.stdout and "--vehicle" in p.stdout
 
 
@@ -88,10 +91,14 @@ def test_bad_payloads_are_counted_and_the_service_keeps_running(router_endpoint,
     p = start_service("services.njord_control", router_endpoint, tmp_path / "njord.log")
     try:
         assert wait_token(session, "njord", 30)
-        session.put("rov/minerva/verdandi/sensors", b"\x00\xffnot msgpack",
-                    congestion_control=zenoh.CongestionControl.BLOCK)
-        session.put("rov/minerva/verdandi/clock", msgpack.packb({"step": -1, "t_s": 0, "dt_s": 0.1, "lockstep": True}),
-                    congestion_control=zenoh.CongestionControl.BLOCK)
+        session.put(
+            "rov/minerva/verdandi/sensors", b"\x00\xffnot msgpack", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        session.put(
+            "rov/minerva/verdandi/clock",
+            msgpack.packb({"step": -1, "t_s": 0, "dt_s": 0.1, "lockstep": True}),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         deadline = time.monotonic() + 10
         while len(events) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -109,8 +116,13 @@ def test_bad_payloads_are_counted_and_the_service_keeps_running(router_endpoint,
 
 
 def rov_run(out: Path, *extra: str) -> tuple[int, dict]:
-    p = subprocess.run([sys.executable, "-m", "services.cli", "run", str(TRANSIT_DEMO), "--out", str(out), *extra],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    p = subprocess.run(
+        [sys.executable, "-m", "services.cli", "run", str(TRANSIT_DEMO), "--out", str(out), *extra],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     summary = json.loads((out / "summary.json").read_text())
     return p.returncode, summary
 

@@ -58,8 +58,12 @@ def test_mission_runs_the_plan_and_holds_station_at_the_end():
     t = 0.1
     cmd, ev = m.step(x(t, nav(s.north, s.east, s.depth)))
     assert m.action == "Launch" and [e.kind for e in ev] == ["action_started"]
-    poses = [(s.north, s.east, s.depth)] * 101 + [(s.north, s.east, site.depth)] + [
-        (site.north, site.east, site.depth)] * 2 + [(end.north, end.east, site.depth), (end.north, end.east, end.depth)]
+    poses = (
+        [(s.north, s.east, s.depth)] * 101
+        + [(s.north, s.east, site.depth)]
+        + [(site.north, site.east, site.depth)] * 2
+        + [(end.north, end.east, site.depth), (end.north, end.east, end.depth)]
+    )
     seen = []
     for p in poses:
         t += 0.1
@@ -67,5 +71,11 @@ def test_mission_runs_the_plan_and_holds_station_at_the_end():
         seen += [(e.kind, e.action) for e in ev]
     assert m.state == "completed" and m.end_state == "completed"
     assert [a for k, a in seen if k == "action_finished"] == [
-        "Launch", "Descent", "Transit", "Operation", "Transit", "Descent"]
+        "Launch",
+        "Descent",
+        "Transit",
+        "Operation",
+        "Transit",
+        "Descent",
+    ]
     assert cmd.action == "StationKeeping" and (cmd.north, cmd.east, cmd.depth) == (end.north, end.east, end.depth)

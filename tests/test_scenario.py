@@ -40,10 +40,32 @@ def test_bad_value_names_field():
         parse_scenario(text, "x.yaml")
 
 
-def test_below_seabed():
+def test_below_seabed_names_the_field_and_its_line():
     text = GOOD.replace("seabed_depth: 40", "seabed_depth: 12")
-    with pytest.raises(ScenarioError, match="operation_site.depth 15.0 is at or below the seabed"):
+    line = next(i for i, ln in enumerate(text.splitlines(), 1) if "operation_site" in ln)
+    with pytest.raises(ScenarioError) as e:
         parse_scenario(text, "x.yaml")
+    assert f"x.yaml:{line}: mission.operation_site.depth: depth 15.0 is at or below the seabed (12.0 m)" in str(e.value)
+
+
+def test_unknown_vehicle_model_is_bad_input():
+    with pytest.raises(
+        ScenarioError, match=r"vehicle\.model: vehicle 'nautilus': no such file.*known vehicles: minerva"
+    ):
+        parse_scenario(GOOD.replace("vehicle: {start:", "vehicle: {model: nautilus, start:"), "x.yaml")
+
+
+def test_positions_inside_obstacles_and_obstacles_out_of_the_water():
+    text = GOOD.replace(
+        "obstacles: []",
+        "obstacles: [{id: 4, north: 7036902, east: 570125, depth: 15, diameter: 2},"
+        " {id: 5, north: 0, east: 0, depth: 45, diameter: 1}]",
+    )
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(text, "x.yaml")
+    msg = str(e.value)
+    assert "mission.operation_site: lies inside obstacle 4" in msg
+    assert "world.obstacles.1.depth: obstacle 5 at depth 45.0 is not in the water" in msg
 
 
 def test_yaml_syntax_error_has_line():
@@ -57,7 +79,7 @@ def test_not_a_mapping():
 
 
 def test_operations_and_events_not_yet_supported_are_rejected_clearly():
-    with pytest.raises(ScenarioError, match="mission.operations: Value error, local operations"):
+    with pytest.raises(ScenarioError, match=r"mission\.operations: Value error, local operations"):
         parse_scenario(GOOD.replace("operations: []", "operations: [{mapping: {}}]"), "x")
     with pytest.raises(ScenarioError, match="events: Value error, scenario events are not implemented"):
         parse_scenario(GOOD.replace("events: []", "events: [{at_s: 1, event: low_battery}]"), "x")
@@ -66,7 +88,8 @@ def test_operations_and_events_not_yet_supported_are_rejected_clearly():
 def test_duplicate_obstacle_ids():
     text = GOOD.replace(
         "obstacles: []",
-        "obstacles: [{id: 1, north: 0, east: 0, depth: 5, diameter: 1}, {id: 1, north: 1, east: 0, depth: 5, diameter: 1}]",
+        "obstacles: [{id: 1, north: 0, east: 0, depth: 5, diameter: 1},"
+        " {id: 1, north: 1, east: 0, depth: 5, diameter: 1}]",
     )
     with pytest.raises(ScenarioError, match=r"repeated: \[1\]"):
         parse_scenario(text, "x")
@@ -85,13 +108,23 @@ def test_schema_is_json_with_the_top_level_fields():
 def test_rov_run_bad_input_exits_2_naming_the_field(tmp_path: Path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(GOOD.replace("heading: 0}", "heading: north}"))
-    p = subprocess.run([sys.executable, "-m", "services.cli", "run", str(bad), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", "services.cli", "run", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert p.returncode == 2
     assert f"{bad}:3: vehicle.start.heading" in p.stderr
 
 
 def test_rov_schema_command():
-    p = subprocess.run([sys.executable, "-m", "services.cli", "schema", "scenario"], capture_output=True, text=True,
-                       cwd=ROOT, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", "services.cli", "schema", "scenario"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert p.returncode == 0 and "operation_site" in json.loads(p.stdout)["properties"]["mission"]["$ref"] + p.stdout

@@ -18,14 +18,13 @@ from common.messages import (
     ObstacleReport,
     Setpoint,
 )
-from common.scenario import ScenarioError
 from common.session import (
-    Node,
+    StartError,
     add_scenario_args,
     add_zenoh_args,
     run_service,
-    scenario_from_args,
     setup_logging,
+    start_node,
     step_loop,
 )
 from services.frigg_autonomy.mission import Inputs, Mission, fixed_plan
@@ -43,13 +42,11 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     log = setup_logging(FRIGG)
-    node = Node(FRIGG, args, log)
     try:
-        scenario = scenario_from_args(node, args)
-    except ScenarioError as exc:
+        node, scenario = start_node(FRIGG, args, log)
+    except StartError as exc:
         log.error("%s", exc)
-        node.close()
-        return 2
+        return exc.code
     mission = Mission(fixed_plan(scenario))
     log.info("plan: %s", " - ".join(mission.plan_names))
 
@@ -89,9 +86,18 @@ def main(argv: list[str] | None = None) -> int:
         pos = (nav.north, nav.east, nav.depth) if nav is not None else (0.0, 0.0, 0.0)  # type: ignore[union-attr]
         pub_status(
             MissionStatus(
-                step=k, t_s=clock.t_s, state=mission.state, action=mission.action,
-                layer=cmd.layer if cmd else "none", plan=mission.plan_names, plan_index=mission.index,
-                north=pos[0], east=pos[1], depth=pos[2], end_state=mission.end_state, reason=mission.reason,
+                step=k,
+                t_s=clock.t_s,
+                state=mission.state,
+                action=mission.action,
+                layer=cmd.layer if cmd else "none",
+                plan=mission.plan_names,
+                plan_index=mission.index,
+                north=pos[0],
+                east=pos[1],
+                depth=pos[2],
+                end_state=mission.end_state,
+                reason=mission.reason,
             )
         )
         pub_ack(Ack(service=FRIGG, step=k, published=published, decode_errors=node.total_decode_errors))

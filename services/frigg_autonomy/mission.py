@@ -235,8 +235,11 @@ class Mission:
             if status == "running":
                 self.last = cmd
                 return cmd, events
-            events.append(MissionEvent("action_finished" if status == "finished" else "action_failed",
-                                       x.t, act.name, "deliberative"))
+            events.append(
+                MissionEvent(
+                    "action_finished" if status == "finished" else "action_failed", x.t, act.name, "deliberative"
+                )
+            )
             if status == "failed":
                 self.state, self.end_state, self.reason = "failed", "failed", f"{act.name} failed"
                 return self._keep_station(x), events
@@ -254,8 +257,9 @@ class Mission:
 
     def _keep_station(self, x: Inputs) -> Command | None:
         if self.last is None or self.last.action != "StationKeeping":
-            src = self.last or (Command("StationKeeping", x.nav.north, x.nav.east, x.nav.depth, x.nav.heading)
-                                if x.nav else None)
+            src = self.last or (
+                Command("StationKeeping", x.nav.north, x.nav.east, x.nav.depth, x.nav.heading) if x.nav else None
+            )
             if src is None:
                 return None
             self.last = Command("StationKeeping", src.north, src.east, src.depth, wrap_angle(src.heading))

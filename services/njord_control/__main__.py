@@ -8,17 +8,16 @@ import sys
 
 from common.lockstep import Inbox
 from common.messages import FRIGG, NJORD, Ack, Clock, NavEstimate, Sensors, Setpoint, ThrusterCommand
-from common.scenario import ScenarioError
 from common.session import (
-    Node,
+    StartError,
     add_scenario_args,
     add_zenoh_args,
     run_service,
-    scenario_from_args,
     setup_logging,
+    start_node,
     step_loop,
 )
-from common.vehicle import VehicleError, load_vehicle
+from common.vehicle import load_vehicle
 from services.njord_control.control import Controller
 
 
@@ -32,14 +31,12 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     log = setup_logging(NJORD)
-    node = Node(NJORD, args, log)
     try:
-        scenario = scenario_from_args(node, args)
-        vehicle = load_vehicle(scenario.vehicle.model)
-    except (ScenarioError, VehicleError) as exc:
+        node, scenario = start_node(NJORD, args, log)
+    except StartError as exc:
         log.error("%s", exc)
-        node.close()
-        return 2
+        return exc.code
+    vehicle = load_vehicle(scenario.vehicle.model)  # the scenario validated that it loads
     buoyancy = vehicle.net_buoyancy_n if scenario.vehicle.net_buoyancy_n is None else scenario.vehicle.net_buoyancy_n
     ctl = Controller(vehicle, buoyancy, scenario.sim.step_s)
 
@@ -71,8 +68,18 @@ def main(argv: list[str] | None = None) -> int:
         if nav is not None:
             pub_nav(
                 NavEstimate(
-                    step=k, t_s=clock.t_s, north=nav.north, east=nav.east, depth=nav.depth, heading=nav.psi,
-                    u=nav.u, v=nav.v, w=nav.w, r=nav.r, altitude=nav.altitude, quality=nav.quality,
+                    step=k,
+                    t_s=clock.t_s,
+                    north=nav.north,
+                    east=nav.east,
+                    depth=nav.depth,
+                    heading=nav.psi,
+                    u=nav.u,
+                    v=nav.v,
+                    w=nav.w,
+                    r=nav.r,
+                    altitude=nav.altitude,
+                    quality=nav.quality,
                     rejected=nav.rejected,
                 )
             )

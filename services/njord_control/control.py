@@ -67,9 +67,7 @@ class Observer:
             "altitude": _ok(s.altitude, 0.0, 12000.0),
         }
         # A flag the sensor raised itself (no bottom lock) is not a rejection; garbage is.
-        self.rejected += sum(
-            1 for name, good in checks.items() if not good and getattr(s, name).valid
-        )
+        self.rejected += sum(1 for name, good in checks.items() if not good and getattr(s, name).valid)
         x = self.nav
         if x is None:
             if not (checks["north"] and checks["east"] and checks["depth"] and checks["heading"]):
@@ -246,8 +244,16 @@ class Controller:
 
     def _hold_setpoint(self, nav: NavState, step: int, t: float) -> Setpoint:
         return Setpoint(
-            step=step, t_s=t, action="StationKeeping", north=nav.north, east=nav.east, depth=nav.depth,
-            heading=nav.psi, surge=0.0, layer="none", behaviour="njord_hold",
+            step=step,
+            t_s=t,
+            action="StationKeeping",
+            north=nav.north,
+            east=nav.east,
+            depth=nav.depth,
+            heading=nav.psi,
+            surge=0.0,
+            layer="none",
+            behaviour="njord_hold",
         )
 
     def step(self, sensors: Sensors, setpoint: Setpoint | None) -> tuple[NavState | None, list[float], bool]:

@@ -25,18 +25,17 @@ from common.messages import (
     Sensors,
     ThrusterCommand,
 )
-from common.scenario import ScenarioError
 from common.session import (
-    Node,
+    StartError,
     add_scenario_args,
     add_zenoh_args,
     run_service,
-    scenario_from_args,
     serve_scenario,
     setup_logging,
+    start_node,
     wait_for_tokens,
 )
-from common.vehicle import VehicleError, load_vehicle
+from common.vehicle import load_vehicle
 from services.verdandi_sim.sim import Simulator
 
 
@@ -48,7 +47,18 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--step-timeout-s", type=float, default=30.0, help="lockstep: give up when a peer is silent this long"
     )
-    p.add_argument("--exit-on-finish", action="store_true", help="exit when the run ends instead of idling")
+    p.add_argument(
+        "--exit-on-finish",
+        action="store_true",
+        help="exit when the run ends instead of idling: 0 if the mission completed, 1 if not",
+    )
+    p.add_argument(
+        "--also-wait",
+        action="append",
+        default=[],
+        metavar="SERVICE",
+        help="also wait for this liveliness token before ticking (e.g. monitor, for `rov monitor`)",
+    )
     add_zenoh_args(p)
     return p
 
@@ -59,14 +69,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.realtime is not None and args.realtime <= 0:
         log.error("--realtime must be positive")
         return 2
-    node = Node(VERDANDI, args, log)
     try:
-        scenario = scenario_from_args(node, args)
-        sim = Simulator(scenario, load_vehicle(scenario.vehicle.model))
-    except (ScenarioError, VehicleError) as exc:
+        node, scenario = start_node(VERDANDI, args, log)
+    except StartError as exc:
         log.error("%s", exc)
-        node.close()
-        return 2
+        return exc.code
+    sim = Simulator(scenario, load_vehicle(scenario.vehicle.model))  # the scenario validated that it loads
 
     lockstep = args.realtime is None
     inbox = Inbox()
@@ -83,22 +91,33 @@ def main(argv: list[str] | None = None) -> int:
     def tick(k: int, t: float, final: bool = False, reason: str = "") -> None:
         pub_clock(
             Clock(
-                step=k, t_s=t, dt_s=sim.dt, lockstep=lockstep, final=final, reason=reason,
+                step=k,
+                t_s=t,
+                dt_s=sim.dt,
+                lockstep=lockstep,
+                final=final,
+                reason=reason,
                 decode_errors=node.total_decode_errors,
             )
         )
 
     def worker() -> None:
-        missing = wait_for_tokens(node.session, node.vehicle, LOCKSTEP_PEERS, args.peer_timeout_s, node.stop)
+        peers = (*LOCKSTEP_PEERS, *args.also_wait)
+        missing = wait_for_tokens(node.session, node.vehicle, peers, args.peer_timeout_s, node.stop)
         if node.stop.is_set():
             return
         if missing:
             log.error("no liveliness token from %s after %.0f s", ", ".join(missing), args.peer_timeout_s)
             node.event("aborted", f"services missing: {', '.join(missing)}")
             tick(0, 0.0, final=True, reason=f"services missing: {', '.join(missing)}")
+            outcome.append(1)
             return
-        log.info("all services up; %s, %d physics steps per %.3f s step", "lockstep" if lockstep else
-                 f"real time x{args.realtime}", sim.substeps, sim.dt)
+        log.info(
+            "all services up; %s, %d physics steps per %.3f s step",
+            "lockstep" if lockstep else f"real time x{args.realtime}",
+            sim.substeps,
+            sim.dt,
+        )
         node.event("started", scenario.name, lockstep=lockstep)
         limit = scenario.limits.sim_time_s
         rpm = (0.0,) * sim.params.n_thrusters
@@ -143,18 +162,28 @@ def main(argv: list[str] | None = None) -> int:
                 what = f"obstacle {c.obstacle_id}" if c.what == "obstacle" else "seabed"
                 log.warning("collision with %s at t=%.1f s", what, sim.t)
                 node.event(
-                    "collision", f"hit {what}", t_s=sim.t, step=sim.step_index, what=c.what,
-                    obstacle_id=c.obstacle_id, north=c.north, east=c.east, depth=c.depth,
+                    "collision",
+                    f"hit {what}",
+                    t_s=sim.t,
+                    step=sim.step_index,
+                    what=c.what,
+                    obstacle_id=c.obstacle_id,
+                    north=c.north,
+                    east=c.east,
+                    depth=c.depth,
                 )
         if not reason:  # stopped by a signal, not by the run's end
             return
         tick(sim.step_index + 1, round((sim.step_index + 1) * sim.dt, 9), final=True, reason=reason)
         node.event("finished", reason, t_s=sim.t, step=sim.step_index)
         log.info("run finished at t=%.1f s: %s", sim.t, reason)
+        outcome.append(0 if reason.startswith("mission completed") else 1)
         if not args.exit_on_finish:
             node.stop.wait()
 
-    return run_service(node, worker)
+    outcome: list[int] = []
+    rc = run_service(node, worker)
+    return rc or (outcome[0] if outcome and args.exit_on_finish else 0)
 
 
 if __name__ == "__main__":

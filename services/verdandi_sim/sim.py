@@ -33,9 +33,7 @@ class Simulator:
         sc = self.scenario
         self.params = plant_params(self.vehicle, sc.vehicle.net_buoyancy_n)
         st = sc.vehicle.start
-        self.state = State(
-            st.north, st.east, st.depth, math.radians(st.heading), rpm=(0.0,) * self.params.n_thrusters
-        )
+        self.state = State(st.north, st.east, st.depth, math.radians(st.heading), rpm=(0.0,) * self.params.n_thrusters)
         self.env = Environment(seabed_depth=sc.world.seabed_depth)
         self.obstacles = [(o.id, o.north, o.east, o.depth, o.diameter) for o in sc.world.obstacles]
         self.dt = sc.sim.step_s

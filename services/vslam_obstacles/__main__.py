@@ -8,14 +8,13 @@ import sys
 
 from common.lockstep import Inbox
 from common.messages import VSLAM, Ack, Clock, GroundTruth, ObstacleReport
-from common.scenario import ScenarioError
 from common.session import (
-    Node,
+    StartError,
     add_scenario_args,
     add_zenoh_args,
     run_service,
-    scenario_from_args,
     setup_logging,
+    start_node,
     step_loop,
 )
 from services.vslam_obstacles.feed import closest_obstacle
@@ -31,13 +30,11 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     log = setup_logging(VSLAM)
-    node = Node(VSLAM, args, log)
     try:
-        scenario = scenario_from_args(node, args)
-    except ScenarioError as exc:
+        node, scenario = start_node(VSLAM, args, log)
+    except StartError as exc:
         log.error("%s", exc)
-        node.close()
-        return 2
+        return exc.code
     obstacles, rng_m = scenario.world.obstacles, scenario.obstacle_feed.range_m
     inbox = Inbox()
     node.subscribe(Clock, lambda m: inbox.put("clock", m.step, m))

@@ -23,6 +23,13 @@ def closest_obstacle(truth: GroundTruth, obstacles: list[Obstacle], range_m: flo
         return ObstacleReport(step=truth.step, t_s=truth.t_s, detected=False)
     d, o = best
     return ObstacleReport(
-        step=truth.step, t_s=truth.t_s, detected=True, north=o.north, east=o.east, depth=o.depth,
-        diameter=o.diameter, distance_m=d, obstacle_id=o.id,
+        step=truth.step,
+        t_s=truth.t_s,
+        detected=True,
+        north=o.north,
+        east=o.east,
+        depth=o.depth,
+        diameter=o.diameter,
+        distance_m=d,
+        obstacle_id=o.id,
     )
