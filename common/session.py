@@ -110,6 +110,7 @@ class Node:
         self.decode_errors: Counter[str] = Counter()
         self._token: Any = None
         self._decl: list[Any] = []
+        self.install_signal_handlers()  # before anything a peer can see, e.g. our liveliness token
         self.log.info("opening zenoh session (mode %s)", args.mode)
         self.session = zenoh.open(config_from_args(args))
         self._events = self.publisher(Event, service=service)
@@ -212,7 +213,6 @@ class Node:
 
 def run_service(node: Node, worker: Callable[[], None] | None = None) -> int:
     """Run ``worker`` on a thread until it returns or a signal arrives; then close cleanly."""
-    node.install_signal_handlers()
     errors: list[BaseException] = []
 
     def _work() -> None:

@@ -29,7 +29,6 @@ def _cmd_router(a: argparse.Namespace) -> int:
     log = setup_logging("router")
     a.mode, a.connect = "router", a.connect or []
     node = Node("router", a, log)
-    node.install_signal_handlers()
     log.info("zenoh router listening on %s", ", ".join(a.listen))
     node.wait()
     node.close()
