@@ -80,6 +80,10 @@ class GroundTruth(Message):
     altitude: float
     thrust: list[float] = Field(description="produced thrust per thruster, N")
     in_contact: bool = False
+    roll: float = Field(0.0, description="rad (passive DOF of the 6-DOF model)")
+    pitch: float = Field(0.0, description="rad")
+    p: float = Field(0.0, description="roll rate, rad/s")
+    q: float = Field(0.0, description="pitch rate, rad/s")
 
 
 class Clock(Message):
@@ -94,6 +98,9 @@ class Clock(Message):
     final: bool = False
     reason: str = ""
     decode_errors: int = Field(0, ge=0, description="payloads Verdandi rejected so far")
+    published: list[str] = Field(
+        default_factory=list, description="Verdandi topics (last key chunk) published for this step, before the tick"
+    )
 
 
 # ---------------------------------------------------------------- Njord (control)
@@ -268,3 +275,66 @@ def model_for_key(key_expr: str) -> type[Message] | None:
         if t_parts[3] == topic and t_parts[2] in ("{service}", service):
             return m
     return None
+
+
+# ---- Verdandi additions (issue 4)
+
+
+class TetherTension(Message):
+    """The tether tension sensor, every step: what the cable-tension behaviour watches. ``alarm`` is
+    the winch's own alarm flag (tension over the scenario's threshold)."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/verdandi/tether"
+    step: int = Field(ge=0)
+    t_s: float
+    tension_n: float = Field(ge=0.0)
+    alarm: bool
+    alarm_threshold_n: float = Field(gt=0.0)
+
+
+class BatteryState(Message):
+    """State of charge, every step; ``low`` at or below the scenario's threshold."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/verdandi/battery"
+    step: int = Field(ge=0)
+    t_s: float
+    soc: float = Field(ge=0.0, le=1.0)
+    low: bool
+    low_threshold: float = Field(ge=0.0, le=1.0)
+    charging: bool = False
+    power_w: float = Field(description="net power drawn, W (negative while charging)")
+
+
+class TargetDetection(Message):
+    """A sonar or camera detection of the structure of interest: a noisy estimate of its position,
+    published only in the steps where the detector produced one."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/verdandi/detection"
+    step: int = Field(ge=0)
+    t_s: float
+    sensor: Literal["sonar", "camera"]
+    north: float
+    east: float
+    depth: float
+    std_m: float = Field(ge=0.0, description="standard deviation of each coordinate, m")
+    range_m: float = Field(ge=0.0, description="measured slant range, m")
+    bearing: float = Field(description="measured bearing relative to the heading, rad")
+
+
+#: Queryable for run-time fault injection: the payload is one event as JSON, in the scenario's
+#: ``events:`` form (without ``at_s`` or ``when`` it applies at the next step); the reply is an
+#: InjectReply as JSON.
+INJECT_KEY = "rov/{vehicle}/verdandi/inject"
+
+
+class InjectReply(Message):
+    """Verdandi's answer to an injection query."""
+
+    KEY: ClassVar[str] = INJECT_KEY
+    accepted: bool
+    event: str = ""
+    error: str = ""
+    queued_at_step: int | None = None
+
+
+MODELS = (*MODELS, TetherTension, BatteryState, TargetDetection, InjectReply)

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator
 
 
 class _Strict(BaseModel):
@@ -26,10 +26,17 @@ class Pose(Point):
     heading: float = Field(0.0, description="degrees from north, towards east")
 
 
+class BatterySpec(_Strict):
+    initial_soc: float = Field(1.0, ge=0.0, le=1.0, description="state of charge at the start, 0..1")
+    low_threshold: float = Field(0.2, ge=0.0, le=1.0, description="state of charge at or below which it is low")
+    capacity_wh: float | None = Field(None, gt=0.0, description="override the vehicle file's capacity, Wh")
+
+
 class VehicleSpec(_Strict):
     model: str = Field("minerva", description="vehicle file name in common/vehicles, or a path to one")
     start: Pose
     net_buoyancy_n: float | None = Field(None, description="override the vehicle file's net buoyancy")
+    battery: BatterySpec = Field(default_factory=BatterySpec)
 
 
 class MissionSpec(_Strict):
@@ -53,9 +60,49 @@ class Obstacle(_Strict):
     diameter: float = Field(gt=0.0)
 
 
+class GaussMarkov(_Strict):
+    """The slowly varying part of the current: first-order Gauss-Markov per horizontal axis."""
+
+    sigma_mps: float = Field(0.0, ge=0.0, description="stationary standard deviation, m/s")
+    time_constant_s: float = Field(300.0, gt=0.0, description="correlation time, s")
+
+
+class CurrentVector(_Strict):
+    north: float = 0.0
+    east: float = 0.0
+    down: float = 0.0
+
+
+class CurrentSpec(CurrentVector):
+    gauss_markov: GaussMarkov = Field(default_factory=GaussMarkov)
+
+
+class HorizontalPoint(_Strict):
+    north: float
+    east: float
+
+
+class SeabedSlope(_Strict):
+    """Depth gradient of a plane seabed: metres deeper per metre north / east of ``origin``."""
+
+    north: float = Field(0.0, ge=-1.0, le=1.0)
+    east: float = Field(0.0, ge=-1.0, le=1.0)
+    origin: HorizontalPoint | None = Field(None, description="where seabed_depth holds; default vehicle.start")
+
+
+class Dock(Point):
+    heading: float = Field(0.0, description="degrees from north")
+    radius_m: float = Field(1.0, gt=0.0, description="the vehicle charges when its centre is this close")
+
+
 class WorldSpec(_Strict):
-    seabed_depth: float = Field(gt=0.0, description="depth of a flat seabed, m")
+    seabed_depth: float = Field(gt=0.0, description="depth of the seabed, m (at seabed_slope.origin)")
+    seabed_slope: SeabedSlope = Field(default_factory=lambda: SeabedSlope())
     obstacles: list[Obstacle] = Field(default_factory=list, description="unknown to the planner")
+    current: CurrentSpec = Field(default_factory=lambda: CurrentSpec())
+    target: Point | None = Field(None, description="true position of the structure of interest")
+    vessel: HorizontalPoint | None = Field(None, description="surface vessel (USBL, tether); default above start")
+    dock: Dock | None = None
 
     @field_validator("obstacles")
     @classmethod
@@ -93,14 +140,192 @@ class SensorNoise(_Strict):
     position_m: float = Field(0.05, ge=0.0)
     velocity_mps: float = Field(0.005, ge=0.0)
 
+    usbl_per_m: float = Field(0.002, ge=0.0, description="USBL noise growth per metre of slant range")
+
+
+class SensorRates(_Strict):
+    """Sample rates, Hz; a rate above the lockstep rate gives one sample per step."""
+
+    depth: float = Field(10.0, gt=0.0)
+    dvl: float = Field(5.0, gt=0.0)
+    altitude: float = Field(5.0, gt=0.0)
+    compass: float = Field(10.0, gt=0.0)
+    gyro: float = Field(10.0, gt=0.0)
+    usbl: float = Field(1.0, gt=0.0)
+
+
+class SensorBias(_Strict):
+    """Constant offsets added to every sample."""
+
+    depth_m: float = 0.0
+    altitude_m: float = 0.0
+    heading_deg: float = 0.0
+    yaw_rate_deg_s: float = 0.0
+    north_m: float = 0.0
+    east_m: float = 0.0
+    surge_mps: float = 0.0
+    sway_mps: float = 0.0
+
+
+class SensorDropout(_Strict):
+    """Probability that a scheduled sample is lost."""
+
+    depth: float = Field(0.0, ge=0.0, lt=1.0)
+    dvl: float = Field(0.0, ge=0.0, lt=1.0)
+    altitude: float = Field(0.0, ge=0.0, lt=1.0)
+    compass: float = Field(0.0, ge=0.0, lt=1.0)
+    gyro: float = Field(0.0, ge=0.0, lt=1.0)
+    usbl: float = Field(0.0, ge=0.0, lt=1.0)
+
+
+class DetectorSpec(_Strict):
+    """A range-gated detector of the target: in range and in its field of view, it reports the target's
+    position with noise std = noise_m + noise_per_m * range."""
+
+    range_m: float = Field(gt=0.0)
+    min_range_m: float = Field(0.0, ge=0.0)
+    fov_deg: float = Field(gt=0.0, le=360.0, description="horizontal field of view, centred on the heading")
+    rate_hz: float = Field(gt=0.0)
+    noise_m: float = Field(ge=0.0)
+    noise_per_m: float = Field(0.0, ge=0.0)
+    dropout: float = Field(0.0, ge=0.0, lt=1.0)
+
+
+def _sonar() -> DetectorSpec:
+    return DetectorSpec(range_m=30.0, min_range_m=1.0, fov_deg=120.0, rate_hz=1.0, noise_m=0.3, noise_per_m=0.03)
+
+
+def _camera() -> DetectorSpec:
+    return DetectorSpec(range_m=4.0, min_range_m=0.3, fov_deg=70.0, rate_hz=2.0, noise_m=0.05, noise_per_m=0.01)
+
 
 class SensorSpec(_Strict):
     noise: SensorNoise = Field(default_factory=SensorNoise)
     dvl_max_altitude_m: float = Field(40.0, gt=0.0, description="DVL bottom lock only below this altitude")
+    rate_hz: SensorRates = Field(default_factory=SensorRates)
+    bias: SensorBias = Field(default_factory=SensorBias)
+    dropout: SensorDropout = Field(default_factory=SensorDropout)
+    sonar: DetectorSpec = Field(default_factory=_sonar)
+    camera: DetectorSpec = Field(default_factory=_camera)
+
+
+class TetherSpec(_Strict):
+    """Tension = base + drag of the current on the paid-out length + stiffness beyond the length."""
+
+    length_m: float = Field(150.0, gt=0.0, description="paid-out tether length, m")
+    base_tension_n: float = Field(100.0, ge=0.0, description="tension of a slack tether in still water, N")
+    drag_n_per_m: float = Field(12.0, ge=0.0, description="current drag per metre of tether per (m/s)^2, N")
+    stiffness_n_per_m: float = Field(2000.0, ge=0.0, description="tension per metre beyond the length, N/m")
+    alarm_threshold_n: float = Field(800.0, gt=0.0, description="the cable-tension alarm level, N")
+    snag_tension_n: float = Field(1200.0, ge=0.0, description="tension added by a snag, N")
+    noise_n: float = Field(5.0, ge=0.0, description="measurement noise std, N")
 
 
 class ObstacleFeedSpec(_Strict):
     range_m: float = Field(5.0, gt=0.0, description="report the closest obstacle whose surface is this near")
+
+
+SensorName = Literal["depth", "dvl", "altitude", "compass", "gyro", "usbl"]
+SENSOR_NAMES: tuple[str, ...] = ("depth", "dvl", "altitude", "compass", "gyro", "usbl")
+
+
+class Near(_Strict):
+    near: tuple[float, float, float] = Field(description="north, east, depth")
+    within_m: float = Field(gt=0.0)
+
+
+class _EventBase(_Strict):
+    """Trigger: ``at_s`` (sim time) or ``when`` (the vehicle within ``within_m`` of ``near``), not both;
+    an event injected at run time with neither applies at the next step."""
+
+    at_s: float | None = Field(None, ge=0.0)
+    when: Near | None = None
+
+    @model_validator(mode="after")
+    def _one_trigger(self) -> _EventBase:
+        if self.at_s is not None and self.when is not None:
+            raise ValueError("give at_s or when, not both")
+        return self
+
+
+class CableSnag(_EventBase):
+    event: Literal["cable_snag"]
+    duration_s: float = Field(gt=0.0)
+    tension_n: float | None = Field(None, ge=0.0, description="added tension; default tether.snag_tension_n")
+
+
+class LowBattery(_EventBase):
+    event: Literal["low_battery"]
+    soc: float | None = Field(None, ge=0.0, le=1.0, description="new state of charge; default just below low")
+
+
+class SensorDropoutEvent(_EventBase):
+    event: Literal["sensor_dropout"]
+    sensor: SensorName
+    duration_s: float = Field(gt=0.0)
+
+
+class SensorNanEvent(_EventBase):
+    event: Literal["sensor_nan"]
+    sensor: SensorName
+    duration_s: float = Field(gt=0.0)
+
+
+class ThrusterFailure(_EventBase):
+    event: Literal["thruster_failure"]
+    thruster: int = Field(ge=1, description="1-based thruster number, as in the vehicle file's names")
+    duration_s: float | None = Field(None, gt=0.0, description="default: for the rest of the run")
+
+
+class CurrentChange(_EventBase):
+    event: Literal["current_change"]
+    current: CurrentVector
+
+
+class NewObstacle(_EventBase):
+    event: Literal["new_obstacle"]
+    obstacle: Obstacle
+
+
+class GoalChange(_EventBase):
+    event: Literal["goal_change"]
+    end: Point
+
+
+class DeleteOperation(_EventBase):
+    event: Literal["delete_operation"]
+    index: int = Field(ge=0)
+
+
+EventSpec = Annotated[
+    CableSnag
+    | LowBattery
+    | SensorDropoutEvent
+    | SensorNanEvent
+    | ThrusterFailure
+    | CurrentChange
+    | NewObstacle
+    | GoalChange
+    | DeleteOperation,
+    Field(discriminator="event"),
+]
+#: The events Verdandi applies itself; the others are for the mission layer.
+SIM_EVENTS = frozenset(
+    {"cable_snag", "low_battery", "sensor_dropout", "sensor_nan", "thruster_failure", "current_change", "new_obstacle"}
+)
+_EVENT = TypeAdapter(EventSpec)
+
+
+def parse_event(data: Any) -> EventSpec:
+    """Validate one event (a runtime injection); ScenarioError names each bad field."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"an event must be a mapping with an 'event' field, got {type(data).__name__}")
+    try:
+        return _EVENT.validate_python(data)
+    except ValidationError as exc:
+        raise ScenarioError(
+            "; ".join(f"{'.'.join(map(str, e['loc'])) or 'event'}: {e['msg']}" for e in exc.errors())
+        ) from None
 
 
 class Scenario(_Strict):
@@ -109,18 +334,26 @@ class Scenario(_Strict):
     vehicle: VehicleSpec
     mission: MissionSpec
     world: WorldSpec
-    events: list[dict[str, Any]] = Field(default_factory=list)
+    events: list[EventSpec] = Field(default_factory=list)
     limits: Limits = Field(default_factory=Limits)
     sim: SimSpec = Field(default_factory=SimSpec)
     sensors: SensorSpec = Field(default_factory=SensorSpec)
+    tether: TetherSpec = Field(default_factory=TetherSpec)
     obstacle_feed: ObstacleFeedSpec = Field(default_factory=ObstacleFeedSpec)
 
-    @field_validator("events")
-    @classmethod
-    def _no_events_yet(cls, v: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        if v:
-            raise ValueError("scenario events are not implemented yet; use []")
-        return v
+    def seabed_at(self, north: float, east: float) -> float:
+        """Seabed depth under (north, east): a plane through seabed_depth at the slope's origin."""
+        w = self.world
+        sl = w.seabed_slope
+        if sl.north == 0.0 and sl.east == 0.0:
+            return w.seabed_depth
+        o = sl.origin or self.vehicle.start
+        return w.seabed_depth + sl.north * (north - o.north) + sl.east * (east - o.east)
+
+    def vessel_at(self) -> tuple[float, float]:
+        """The surface vessel's north, east: given, or straight above the start."""
+        v = self.world.vessel or self.vehicle.start
+        return v.north, v.east
 
 
 def semantic_problems(sc: Scenario) -> list[tuple[tuple[str | int, ...], str]]:
@@ -129,30 +362,49 @@ def semantic_problems(sc: Scenario) -> list[tuple[tuple[str | int, ...], str]]:
     from common.vehicle import VehicleError, load_vehicle
 
     out: list[tuple[tuple[str | int, ...], str]] = []
-    sb = sc.world.seabed_depth
+    n_thrusters = None
     try:
-        load_vehicle(sc.vehicle.model)
+        n_thrusters = load_vehicle(sc.vehicle.model).thrusters.count
     except VehicleError as exc:
         out.append((("vehicle", "model"), str(exc)))
-    points = (
+    points: list[tuple[tuple[str | int, ...], Point]] = [
         (("vehicle", "start"), sc.vehicle.start),
         (("mission", "operation_site"), sc.mission.operation_site),
         (("mission", "end"), sc.mission.end),
-    )
+    ]
     for loc, p in points:
+        sb = sc.seabed_at(p.north, p.east)
         if p.depth >= sb:
-            out.append(((*loc, "depth"), f"depth {p.depth} is at or below the seabed ({sb} m)"))
+            out.append(((*loc, "depth"), f"depth {p.depth} is at or below the seabed ({round(sb, 3)} m)"))
         for o in sc.world.obstacles:
             gap = ((p.north - o.north) ** 2 + (p.east - o.east) ** 2 + (p.depth - o.depth) ** 2) ** 0.5
             if gap <= o.diameter / 2:
                 out.append((loc, f"lies inside obstacle {o.id}"))
-    for i, o in enumerate(sc.world.obstacles):
+    for loc, p in ((("world", "target"), sc.world.target), (("world", "dock"), sc.world.dock)):
+        if p is not None and p.depth > (sb := sc.seabed_at(p.north, p.east)):
+            out.append(((*loc, "depth"), f"depth {p.depth} is below the seabed ({round(sb, 3)} m)"))
+    obstacles: list[tuple[tuple[str | int, ...], Obstacle]] = [
+        (("world", "obstacles", i), o) for i, o in enumerate(sc.world.obstacles)
+    ]
+    obstacles += [
+        (("events", i, "obstacle"), e.obstacle) for i, e in enumerate(sc.events) if isinstance(e, NewObstacle)
+    ]
+    seen: dict[int, tuple[str | int, ...]] = {}
+    for loc, o in obstacles:
+        sb = sc.seabed_at(o.north, o.east)
         if not 0.0 <= o.depth <= sb:
             out.append(
-                (
-                    ("world", "obstacles", i, "depth"),
-                    f"obstacle {o.id} at depth {o.depth} is not in the water (0..{sb} m)",
-                )
+                ((*loc, "depth"), f"obstacle {o.id} at depth {o.depth} is not in the water (0..{round(sb, 3)} m)")
+            )
+        if o.id in seen and loc[0] == "events":
+            out.append(((*loc, "id"), f"obstacle id {o.id} is already used at {'.'.join(map(str, seen[o.id]))}"))
+        seen.setdefault(o.id, loc)
+    for i, e in enumerate(sc.events):
+        if e.at_s is None and e.when is None:
+            out.append((("events", i), "give at_s (seconds) or when: {near: [n, e, d], within_m: r}"))
+        if isinstance(e, ThrusterFailure) and n_thrusters is not None and e.thruster > n_thrusters:
+            out.append(
+                (("events", i, "thruster"), f"thruster {e.thruster} does not exist (the vehicle has {n_thrusters})")
             )
     return out
 

@@ -22,6 +22,16 @@ class Thrusters(BaseModel):
     k_reverse: list[float] = Field(description="bollard thrust coefficient, N/(rev/s)^2, negative rpm")
     max_rpm: list[float]
     time_constant_s: float = Field(0.2, gt=0.0)
+    kt_forward: list[float] = Field(
+        default_factory=lambda: [1.0], description="K_T(J) polynomial a0, a1, ... for positive rpm (shape only)"
+    )
+    kt_reverse: list[float] = Field(
+        default_factory=lambda: [1.0], description="K_T(J) polynomial a0, a1, ... for negative rpm (shape only)"
+    )
+    max_power_w: list[float] | None = Field(None, description="electrical power per thruster at max_rpm, W")
+    channels: list[list[int]] | None = Field(
+        None, description="command channels as lists of 0-based thruster indices sharing one rpm (e.g. a vertical pair)"
+    )
 
     @model_validator(mode="after")
     def _shapes(self) -> Thrusters:
@@ -33,6 +43,15 @@ class Thrusters(BaseModel):
                 raise ValueError(f"{f} must have {n} entries, one per thruster")
         if min(self.k_forward + self.k_reverse) <= 0 or min(self.max_rpm) <= 0:
             raise ValueError("thrust coefficients and max_rpm must be positive")
+        for f in ("kt_forward", "kt_reverse"):
+            if not getattr(self, f) or getattr(self, f)[0] <= 0:
+                raise ValueError(f"{f} must start with a positive a0 (the J = 0 value)")
+        if self.max_power_w is not None and len(self.max_power_w) != n:
+            raise ValueError(f"max_power_w must have {n} entries, one per thruster")
+        if self.channels is not None:
+            flat = sorted(i for ch in self.channels for i in ch)
+            if flat != list(range(n)) or any(not ch for ch in self.channels):
+                raise ValueError(f"channels must use every thruster index 0..{n - 1} exactly once")
         return self
 
     @property
@@ -42,6 +61,15 @@ class Thrusters(BaseModel):
     def config4(self) -> list[list[float]]:
         """Rows surge, sway, heave, yaw of the configuration matrix."""
         return [self.configuration[i] for i in DOF4]
+
+
+class Battery(BaseModel):
+    """Energy store: what Verdandi drains (thrusters plus hotel load) and the dock refills."""
+
+    model_config = ConfigDict(extra="forbid")
+    capacity_wh: float = Field(2000.0, gt=0.0)
+    hotel_load_w: float = Field(150.0, ge=0.0, description="electronics, lights, sensors: drawn all the time")
+    charge_power_w: float = Field(1000.0, gt=0.0, description="power delivered by the dock while docked")
 
 
 class VehicleParams(BaseModel):
@@ -56,7 +84,10 @@ class VehicleParams(BaseModel):
     quadratic_damping: list[float] = Field(min_length=6, max_length=6)
     net_buoyancy_n: float = 0.0
     hull_radius_m: float = Field(0.5, gt=0.0)
+    cog_m: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
+    cob_m: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
     thrusters: Thrusters
+    battery: Battery = Field(default_factory=Battery)
 
     def mass4(self) -> tuple[float, float, float, float]:
         """Total (rigid-body plus added) mass in surge, sway, heave and yaw."""

@@ -11,14 +11,20 @@ from typing import Any
 
 from common.messages import (
     Ack,
+    BatteryState,
     Clock,
     Event,
     GroundTruth,
     Message,
     MissionStatus,
     ObstacleReport,
+    TargetDetection,
+    TetherTension,
 )
 from common.scenario import Scenario
+
+#: Verdandi's event kinds that go into the summary's ``sim_events``.
+SIM_EVENT_KINDS = ("event_applied", "event_ended", "event_triggered", "event_rejected", "battery_empty")
 
 
 @dataclass
@@ -32,6 +38,10 @@ class MissionMonitor:
     events: list[dict[str, Any]] = field(default_factory=list)
     obstacles_detected: set[int] = field(default_factory=set)
     collisions: list[dict[str, Any]] = field(default_factory=list)
+    sim_events: list[dict[str, Any]] = field(default_factory=list)
+    max_tension: float | None = None
+    battery: BatteryState | None = None
+    detections: Counter[str] = field(default_factory=Counter)
     min_clearance: float = math.inf
     max_speed: float = 0.0
     last_truth: GroundTruth | None = None
@@ -77,6 +87,13 @@ class MissionMonitor:
                 self.decode_errors[msg.service] = msg.decode_errors
             elif isinstance(msg, Event):
                 self._event(msg)
+            elif isinstance(msg, TetherTension):
+                self.max_tension = max(self.max_tension or 0.0, msg.tension_n)
+            elif isinstance(msg, BatteryState):
+                if self.battery is None or msg.step >= self.battery.step:
+                    self.battery = msg
+            elif isinstance(msg, TargetDetection):
+                self.detections[msg.sensor] += 1
 
     def _truth(self, m: GroundTruth) -> None:
         self.last_truth = m
@@ -101,6 +118,8 @@ class MissionMonitor:
                     break
         elif e.kind == "replan":
             self.replans.append({"t_s": e.t_s, "reason": e.message})
+        elif e.source == "verdandi" and e.kind in SIM_EVENT_KINDS:
+            self.sim_events.append({"t_s": e.t_s, "kind": e.kind, "message": e.message, **e.data})
         elif e.kind == "collision":
             self.collisions.append(
                 {
@@ -150,6 +169,10 @@ class MissionMonitor:
                 "replans": self.replans,
                 "obstacles_detected": sorted(self.obstacles_detected),
                 "min_clearance_m": round(self.min_clearance, 4) if math.isfinite(self.min_clearance) else None,
+                "sim_events": sorted(self.sim_events, key=lambda x: (x["t_s"], str(x.get("event")), x["kind"])),
+                "max_tether_tension_n": round(self.max_tension, 1) if self.max_tension is not None else None,
+                "final_battery_soc": round(self.battery.soc, 4) if self.battery else None,
+                "detections": dict(sorted(self.detections.items())),
                 "collisions": len(self.collisions),
                 "collision_events": self.collisions,
                 "final_position": (

@@ -7,15 +7,19 @@ from common.codec import DecodeError, decode, encode
 from common.messages import (
     MODELS,
     Ack,
+    BatteryState,
     Clock,
     Event,
     GroundTruth,
+    InjectReply,
     Measurement,
     MissionStatus,
     NavEstimate,
     ObstacleReport,
     Sensors,
     Setpoint,
+    TargetDetection,
+    TetherTension,
     ThrusterCommand,
     key,
     model_for_key,
@@ -84,6 +88,10 @@ SAMPLES = [
     ObstacleReport(step=6, t_s=0.6, detected=True, north=1, east=2, depth=3, diameter=1.5, obstacle_id=2),
     Ack(service="njord", step=9),
     Event(source="frigg", kind="action_started", t_s=1.0, data={"action": "Launch", "n": 3}),
+    TetherTension(step=3, t_s=0.3, tension_n=120.5, alarm=False, alarm_threshold_n=800.0),
+    BatteryState(step=3, t_s=0.3, soc=0.8, low=False, low_threshold=0.2, power_w=260.0),
+    TargetDetection(step=3, t_s=0.3, sensor="sonar", north=1, east=2, depth=3, std_m=0.5, range_m=12.0, bearing=0.2),
+    InjectReply(accepted=True, event="cable_snag", queued_at_step=12),
 ]
 
 

@@ -85,7 +85,8 @@ def closed_loop(setpoint: Setpoint, seconds: float, start_heading_deg: float = 0
     ctl = Controller(V, V.net_buoyancy_n, sc.sim.step_s)
     trace = []
     for _ in range(round(seconds / sc.sim.step_s)):
-        sens, truth = sim.outputs()
+        out = sim.outputs()
+        sens, truth = out.sensors, out.truth
         _, rpm, _ = ctl.step(sens, setpoint)
         trace.append((truth, ctl.ref))
         sim.advance(tuple(rpm))

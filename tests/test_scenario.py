@@ -50,7 +50,8 @@ def test_below_seabed_names_the_field_and_its_line():
 
 def test_unknown_vehicle_model_is_bad_input():
     with pytest.raises(
-        ScenarioError, match=r"vehicle\.model: vehicle 'nautilus': no such file.*known vehicles: minerva"
+        ScenarioError,
+        match=r"vehicle\.model: vehicle 'nautilus': no such file.*known vehicles: bluerov2_heavy, minerva",
     ):
         parse_scenario(GOOD.replace("vehicle: {start:", "vehicle: {model: nautilus, start:"), "x.yaml")
 
@@ -78,11 +79,9 @@ def test_not_a_mapping():
         parse_scenario("- 1\n- 2\n", "x.yaml")
 
 
-def test_operations_and_events_not_yet_supported_are_rejected_clearly():
+def test_operations_not_yet_supported_are_rejected_clearly():
     with pytest.raises(ScenarioError, match=r"mission\.operations: Value error, local operations"):
         parse_scenario(GOOD.replace("operations: []", "operations: [{mapping: {}}]"), "x")
-    with pytest.raises(ScenarioError, match="events: Value error, scenario events are not implemented"):
-        parse_scenario(GOOD.replace("events: []", "events: [{at_s: 1, event: low_battery}]"), "x")
 
 
 def test_duplicate_obstacle_ids():

@@ -13,6 +13,10 @@ net_buoyancy_n: 5.0
 # Radius of a sphere enclosing the hull, for contact with obstacles and the seabed (1.44 x 0.82 x 0.8 m
 # frame, roughly): an assumption, not a published number.
 hull_radius_m: 0.8
+# Centres of gravity and buoyancy in the body frame, m (vehicle-parameters.md): 0.27 m of metacentric
+# height keeps roll and pitch passively stable, which is why Njord controls only four DOF.
+cog_m: [0.0, 0.0, 0.15]
+cob_m: [0.0, 0.0, -0.12]
 thrusters:
   names: [lateral, vertical_starboard, vertical_port, forward_starboard, forward_port]
   # Configuration matrix rows: surge, sway, heave, roll, pitch, yaw; columns: thrusters 1..5.
@@ -24,11 +28,33 @@ thrusters:
     - [0.0, 0.0, 0.0, 0.0, 0.0]
     - [0.166, 0.0, 0.0, 0.335, -0.335]
   diameter_m: [0.19, 0.22, 0.22, 0.22, 0.22]
-  # Bollard (J = 0) thrust coefficients T = k |n| n, n in rev/s, as vehicle-parameters.md states them
-  # (about 0.33 lateral and vertical, 0.42 forward and 0.19 reverse on the horizontal pair).
+  # Thrust T = k(sign n) * K_T(J) / K_T(0) * |n| n, n in rev/s, J = V_a / (n D) the advance ratio along
+  # the thruster's axis. Two sets of numbers in vehicle-parameters.md disagree: rho D^4 theta K_T(0)
+  # with its polynomials and loss factors gives 0.69 (lateral, vertical) and 0.86 (forward) N/(rev/s)^2,
+  # about twice the J = 0 coefficients it also states (0.33, 0.42), and 0.03 in reverse where it states
+  # 0.19. We keep the stated bollard coefficients below: they are the ones quoted for Minerva as
+  # effective values, their reverse/forward ratio (0.19/0.42) is a believable ducted-propeller asymmetry
+  # where 0.03/0.86 is not, and Njord's allocation inverts exactly these k_forward / k_reverse, so the
+  # controller and the plant agree at J = 0. The K_T polynomials are used only for their shape, the
+  # thrust loss with advance ratio (forward and reverse differ), normalised to 1 at J = 0.
   k_forward: [0.33, 0.33, 0.33, 0.42, 0.42]
   k_reverse: [0.33, 0.33, 0.33, 0.19, 0.19]
+  kt_forward: [0.5, -0.66, -0.25, 0.24]
+  kt_reverse: [0.025, -0.28, 0.17, 0.15]
   # Not in the reference: an assumed maximum shaft speed (about 260 N forward per horizontal thruster).
   max_rpm: [1500.0, 1500.0, 1500.0, 1500.0, 1500.0]
   # First-order spin-up time constant of the shaft speed, s (assumed).
   time_constant_s: 0.2
+  # Electrical power per thruster at max_rpm (assumed); power scales with |rpm|^3 below it.
+  max_power_w: [1000.0, 1500.0, 1500.0, 1500.0, 1500.0]
+  # Command channels. Minerva's logs record four (side, vertical, starboard, port): the two vertical
+  # thrusters share one. Verdandi accepts a command with one rpm per channel (4) or per thruster (5);
+  # Njord sends five, and its allocation gives the vertical pair the same rpm anyway (no roll row in
+  # the four controlled DOF), so both forms drive the same vehicle.
+  channels: [[0], [1, 2], [3], [4]]
+# A battery is not part of the tethered Minerva; this one (assumed numbers) lets the thesis's Charging
+# operation and low-battery replanning be exercised.
+battery:
+  capacity_wh: 3000.0
+  hotel_load_w: 250.0
+  charge_power_w: 1500.0

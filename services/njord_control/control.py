@@ -45,17 +45,28 @@ def _ok(m: Measurement, lo: float = -math.inf, hi: float = math.inf) -> bool:
 @dataclass
 class Observer:
     """Fixed-gain predictor-corrector: predict with the velocity sensors, correct with position, depth
-    and heading; heave velocity is estimated from depth (no sensor measures it). Invalid, NaN or
-    out-of-range samples are counted and skipped, and the estimate dead-reckons through them."""
+    and heading; heave velocity is estimated from depth (no sensor measures it). Sensors sample at
+    their own rates and repeat their last sample in between, so only a sample newer than the last one
+    used (by its ``t_s``) corrects the estimate: between USBL fixes (about 1 Hz) it dead-reckons on the
+    DVL. Invalid, NaN or out-of-range samples are counted and skipped, and the estimate dead-reckons
+    through them."""
 
     gain_pos: float = 0.3
     gain_depth: float = 0.4
     gain_heave: float = 0.08
     gain_heading: float = 0.5
+    max_age_s: float = 3.0  # a sample older than this counts as missing in the quality figure
     nav: NavState | None = None
     rejected: int = 0
+    last_t: dict[str, float] = field(default_factory=dict)
+    last_depth_t: float | None = None
 
     def update(self, s: Sensors, dt: float) -> NavState | None:
+        names = ("north", "east", "depth", "heading", "yaw_rate", "surge", "sway", "altitude")
+        fresh = {n: getattr(s, n).t_s > self.last_t.get(n, -math.inf) for n in names}
+        for n in names:
+            if fresh[n]:
+                self.last_t[n] = getattr(s, n).t_s
         checks = {
             "north": _ok(s.north),
             "east": _ok(s.east),
@@ -66,37 +77,43 @@ class Observer:
             "sway": _ok(s.sway, -10.0, 10.0),
             "altitude": _ok(s.altitude, 0.0, 12000.0),
         }
-        # A flag the sensor raised itself (no bottom lock) is not a rejection; garbage is.
-        self.rejected += sum(1 for name, good in checks.items() if not good and getattr(s, name).valid)
+        # A flag the sensor raised itself (no bottom lock) is not a rejection; garbage is. Each sample
+        # is judged once, when it is new.
+        self.rejected += sum(1 for n, good in checks.items() if fresh[n] and not good and getattr(s, n).valid)
+        use = {n: checks[n] and fresh[n] for n in names}
         x = self.nav
         if x is None:
             if not (checks["north"] and checks["east"] and checks["depth"] and checks["heading"]):
                 return None
             x = self.nav = NavState(s.north.value, s.east.value, s.depth.value, s.heading.value)
-        if checks["surge"]:
+            self.last_depth_t = s.depth.t_s
+        if use["surge"]:
             x.u = s.surge.value
-        if checks["sway"]:
+        if use["sway"]:
             x.v = s.sway.value
-        if checks["yaw_rate"]:
+        if use["yaw_rate"]:
             x.r = s.yaw_rate.value
         dn, de = body_to_ned(x.u, x.v, x.psi)
         x.north += dn * dt
         x.east += de * dt
         x.depth += x.w * dt
         x.psi = wrap_angle(x.psi + x.r * dt)
-        if checks["north"]:
+        if use["north"]:
             x.north += self.gain_pos * (s.north.value - x.north)
-        if checks["east"]:
+        if use["east"]:
             x.east += self.gain_pos * (s.east.value - x.east)
-        if checks["depth"]:
+        if use["depth"]:
             res = s.depth.value - x.depth
+            since = s.depth.t_s - self.last_depth_t if self.last_depth_t is not None else dt
+            self.last_depth_t = s.depth.t_s
             x.depth += self.gain_depth * res
-            x.w += self.gain_heave * res / dt
-        if checks["heading"]:
+            x.w += self.gain_heave * res / max(dt, since)
+        if use["heading"]:
             x.psi = wrap_angle(x.psi + self.gain_heading * wrap_angle(s.heading.value - x.psi))
-        x.altitude = s.altitude.value if checks["altitude"] else None
+        if fresh["altitude"] or not checks["altitude"]:
+            x.altitude = s.altitude.value if checks["altitude"] else None
         core = ("north", "east", "depth", "heading", "yaw_rate", "surge", "sway")
-        x.quality = sum(checks[c] for c in core) / len(core)
+        x.quality = sum(checks[c] and s.t_s - getattr(s, c).t_s <= self.max_age_s for c in core) / len(core)
         x.rejected = self.rejected
         return x
 

@@ -9,22 +9,29 @@ one in force.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 
 from common.lockstep import Inbox
 from common.messages import (
     FRIGG,
+    INJECT_KEY,
     LOCKSTEP_PEERS,
     NJORD,
     VERDANDI,
     Ack,
+    BatteryState,
     Clock,
     GroundTruth,
+    InjectReply,
     MissionStatus,
     Sensors,
+    TargetDetection,
+    TetherTension,
     ThrusterCommand,
 )
+from common.scenario import ScenarioError, parse_event
 from common.session import (
     StartError,
     add_scenario_args,
@@ -37,6 +44,22 @@ from common.session import (
 )
 from common.vehicle import load_vehicle
 from services.verdandi_sim.sim import Simulator
+
+
+def parse_injection(payload: bytes | None) -> tuple[object | None, InjectReply]:
+    """An injection query's payload (one event as JSON) -> (event, reply); never raises."""
+    if not payload:
+        return None, InjectReply(accepted=False, error="empty query: send one event as JSON, e.g. "
+                                 '{"event": "cable_snag", "duration_s": 30}')  # fmt: skip
+    try:
+        data = json.loads(payload)
+    except (ValueError, UnicodeDecodeError) as exc:
+        return None, InjectReply(accepted=False, error=f"payload is not JSON: {exc}")
+    try:
+        spec = parse_event(data)
+    except ScenarioError as exc:
+        return None, InjectReply(accepted=False, error=str(exc))
+    return spec, InjectReply(accepted=True, event=spec.event)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -84,11 +107,28 @@ def main(argv: list[str] | None = None) -> int:
     node.subscribe(MissionStatus, lambda m: inbox.put("status", m.step, m))
     pub_sensors = node.publisher(Sensors)
     pub_truth = node.publisher(GroundTruth)
+    pub_tether = node.publisher(TetherTension)
+    pub_battery = node.publisher(BatteryState)
+    pub_detection = node.publisher(TargetDetection)
     pub_clock = node.publisher(Clock)
     serve_scenario(node, scenario)
+
+    def on_inject(q: object) -> None:
+        """Run-time fault injection: validate, queue for the next step boundary, answer at once."""
+        payload = q.payload.to_bytes() if q.payload is not None else None  # type: ignore[attr-defined]
+        spec, reply = parse_injection(payload)
+        if spec is not None:
+            sim.inject(spec)  # type: ignore[arg-type]
+            reply.queued_at_step = sim.step_index
+            log.info("injection queued at step %d: %s", sim.step_index, payload.decode(errors="replace"))  # type: ignore[union-attr]
+        else:
+            log.warning("injection rejected: %s", reply.error)
+        q.reply(q.key_expr, reply.model_dump_json().encode())  # type: ignore[attr-defined]
+
+    node._decl.append(node.session.declare_queryable(INJECT_KEY.format(vehicle=node.vehicle), on_inject))
     node.declare_alive()
 
-    def tick(k: int, t: float, final: bool = False, reason: str = "") -> None:
+    def tick(k: int, t: float, final: bool = False, reason: str = "", published: list[str] | None = None) -> None:
         pub_clock(
             Clock(
                 step=k,
@@ -98,8 +138,14 @@ def main(argv: list[str] | None = None) -> int:
                 final=final,
                 reason=reason,
                 decode_errors=node.total_decode_errors,
+                published=published or [],
             )
         )
+
+    def flush_log() -> None:
+        for a in sim.take_log():
+            log.info("t=%.1f s %s: %s", a.t_s, a.kind, a.message)
+            node.event(a.kind, a.message, t_s=a.t_s, step=a.step, **a.data)
 
     def worker() -> None:
         peers = (*LOCKSTEP_PEERS, *args.also_wait)
@@ -125,10 +171,16 @@ def main(argv: list[str] | None = None) -> int:
         reason = ""
         while not node.stop.is_set():
             k, t = sim.step_index, sim.t
-            sensors, truth = sim.outputs()
-            pub_sensors(sensors)
-            pub_truth(truth)
-            tick(k, t)
+            out = sim.outputs()
+            flush_log()
+            pub_sensors(out.sensors)
+            pub_truth(out.truth)
+            pub_tether(out.tether)
+            pub_battery(out.battery)
+            for d in out.detections:
+                pub_detection(d)
+            published = ["sensors", "truth", "tether", "battery"] + (["detection"] if out.detections else [])
+            tick(k, t, published=published)
             if lockstep:
                 needs = {f"ack/{s}": k for s in LOCKSTEP_PEERS}
                 missing = inbox.wait_step(needs, companions, args.step_timeout_s)
@@ -148,17 +200,25 @@ def main(argv: list[str] | None = None) -> int:
                 st = inbox.latest("status")
                 status = st[1] if st else None
             if cmd is not None:
-                if len(cmd.rpm) == len(rpm):
-                    rpm = tuple(cmd.rpm)
+                expanded = sim.command(cmd.rpm)
+                if expanded is not None:
+                    rpm = expanded
                 else:
-                    log.warning("thruster command with %d channels ignored (vehicle has %d)", len(cmd.rpm), len(rpm))
+                    log.warning(
+                        "thruster command with %d channels ignored (vehicle has %d thrusters, %d channels)",
+                        len(cmd.rpm),
+                        len(rpm),
+                        len(sim.params.channels) or len(rpm),
+                    )
             if status is not None and status.end_state is not None:
                 reason = f"mission {status.end_state}: {status.reason}".rstrip(": ")
                 break
             if t + 1e-9 >= limit:
                 reason = f"time limit {limit:.0f} s"
                 break
-            for c in sim.advance(rpm):
+            contacts = sim.advance(rpm)
+            flush_log()
+            for c in contacts:
                 what = f"obstacle {c.obstacle_id}" if c.what == "obstacle" else "seabed"
                 log.warning("collision with %s at t=%.1f s", what, sim.t)
                 node.event(

@@ -1,62 +1,132 @@
-"""Vehicle dynamics: Fossen's model in the four controlled DOF (surge, sway, heave, yaw).
+"""Vehicle dynamics: Fossen's 6-DOF model of a marine craft, relative to the water current,
 
-    M nu_dot + C(nu_r) nu_r + D(nu_r) nu_r + g = tau,   eta_dot = J(psi) nu
+    M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r + g(eta) = tau + tau_ext
+    eta_dot = J(eta) nu,        nu_r = nu - nu_c,   nu_c = R(eta)^T v_c  (current, NED, no rotation)
 
-with M = M_RB + M_A (diagonal), the Coriolis-centripetal terms of a diagonal mass matrix, linear plus
-quadratic damping, and net buoyancy as the only restoring force (roll and pitch are passively stable
-on Minerva). Velocities in damping and Coriolis are relative to the water current. Thruster shaft
-speed follows the command through a first-order lag, then bollard thrust k |n| n.
+with M_RB the rigid body about the body origin (centre of gravity at r_g), M_A diagonal added mass,
+C_RB and C_A their Coriolis-centripetal terms, linear plus quadratic diagonal damping, and the
+restoring forces of weight and buoyancy (centre of buoyancy r_b). With the current constant in NED,
+nu_c turns with the body (nu_c_dot = -omega x nu_c), so M_A nu_r_dot = M_A (nu_dot + omega x nu_c):
+that term is kept, which is what makes a current carry an unpowered vehicle exactly at its speed.
 
-Plain Python floats on purpose: for an 8-state model this is several times faster than numpy.
+Thrusters: rpm command -> saturation -> exact first-order spin-up lag -> thrust
+T = k(sign n) K_T(J)/K_T(0) |n| n with the advance ratio J = V_a / (n D) along the thruster's axis
+(see the vehicle file for why the bollard k and the K_T shape are taken as they are). A failed
+thruster produces no thrust. Thrust is held over a physics step (from the mid-step shaft speed).
+
+Plain Python floats on purpose, and a closure per vehicle holding its constants: for a 12-state model
+this is several times faster than numpy, which is what lets the physics run at hundreds of times real
+time at 100 Hz.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import NamedTuple
 
-from common.mathutil import ned_to_body, wrap_angle
+import numpy as np
+
+from common.mathutil import wrap_angle
 from common.vehicle import VehicleParams
+
+GRAVITY = 9.81
+#: |J| beyond this is clamped: the K_T polynomials are fitted for moderate advance ratios only.
+J_MAX = 1.0
+#: The K_T shape factor is kept within these bounds (no negative thrust from a polynomial's tail).
+SHAPE_MIN, SHAPE_MAX = 0.0, 2.0
+
+Deriv = Callable[..., tuple[float, ...]]
 
 
 @dataclass(frozen=True)
 class PlantParams:
-    mass: tuple[float, float, float, float]
-    d_lin: tuple[float, float, float, float]
-    d_quad: tuple[float, float, float, float]
+    mass_kg: float
+    inertia: tuple[float, float, float]
+    added_mass: tuple[float, ...]  # 6, diagonal
+    d_lin: tuple[float, ...]  # 6
+    d_quad: tuple[float, ...]  # 6
+    cog: tuple[float, float, float]
+    cob: tuple[float, float, float]
     net_buoyancy_n: float
-    config4: tuple[tuple[float, ...], ...]  # rows surge, sway, heave, yaw; columns thrusters
+    config: tuple[tuple[float, ...], ...]  # 6 rows (surge, sway, heave, roll, pitch, yaw) x n thrusters
     k_forward: tuple[float, ...]
     k_reverse: tuple[float, ...]
+    kt_forward: tuple[float, ...]  # K_T(J) / K_T(0) polynomial coefficients, a0 = 1
+    kt_reverse: tuple[float, ...]
+    diameter: tuple[float, ...]
     max_rpm: tuple[float, ...]
     thruster_tc_s: float
     hull_radius_m: float
+    max_power_w: tuple[float, ...] = ()
+    channels: tuple[tuple[int, ...], ...] = ()
+    _cache: dict[str, object] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n_thrusters(self) -> int:
         return len(self.k_forward)
 
+    @property
+    def mass4(self) -> tuple[float, float, float, float]:
+        """Total mass in surge, sway, heave and yaw (for hand-worked checks)."""
+        a = self.added_mass
+        m = self.mass_kg
+        return (m + a[0], m + a[1], m + a[2], self.inertia[2] + a[5])
+
+    @cached_property
+    def deriv(self) -> Deriv:
+        return _make_deriv(self)
+
+    @cached_property
+    def thruster_table(self) -> tuple[tuple[float, ...], ...]:
+        """Per thruster: max rpm, k forward, k reverse, diameter, and its axis (for the advance ratio)."""
+        c = self.config
+        return tuple(
+            (self.max_rpm[i], self.k_forward[i], self.k_reverse[i], self.diameter[i], c[0][i], c[1][i], c[2][i])
+            for i in range(self.n_thrusters)
+        )
+
+    @cached_property
+    def config_sparse(self) -> tuple[tuple[int, int, float], ...]:
+        """The configuration matrix's non-zero entries (row, thruster, coefficient)."""
+        return tuple((r, i, x) for r, row in enumerate(self.config) for i, x in enumerate(row) if x != 0.0)
+
 
 def plant_params(v: VehicleParams, net_buoyancy_n: float | None = None) -> PlantParams:
-    dl, dq = v.damping4()
     t = v.thrusters
+
+    def shape(poly: list[float]) -> tuple[float, ...]:
+        return tuple(c / poly[0] for c in poly)
+
     return PlantParams(
-        mass=v.mass4(),
-        d_lin=dl,  # type: ignore[arg-type]
-        d_quad=dq,  # type: ignore[arg-type]
+        mass_kg=v.mass_kg,
+        inertia=tuple(v.inertia),  # type: ignore[arg-type]
+        added_mass=tuple(v.added_mass),
+        d_lin=tuple(v.linear_damping),
+        d_quad=tuple(v.quadratic_damping),
+        cog=tuple(v.cog_m),  # type: ignore[arg-type]
+        cob=tuple(v.cob_m),  # type: ignore[arg-type]
         net_buoyancy_n=v.net_buoyancy_n if net_buoyancy_n is None else net_buoyancy_n,
-        config4=tuple(tuple(r) for r in t.config4()),
+        config=tuple(tuple(r) for r in t.configuration),
         k_forward=tuple(t.k_forward),
         k_reverse=tuple(t.k_reverse),
+        kt_forward=shape(t.kt_forward),
+        kt_reverse=shape(t.kt_reverse),
+        diameter=tuple(t.diameter_m),
         max_rpm=tuple(t.max_rpm),
         thruster_tc_s=t.time_constant_s,
         hull_radius_m=v.hull_radius_m,
+        max_power_w=tuple(t.max_power_w or ()),
+        channels=tuple(tuple(c) for c in t.channels or ()),
     )
 
 
-@dataclass(frozen=True)
-class State:
-    """Pose in NED (depth positive down), body velocities, and each thruster's shaft speed (rpm)."""
+class State(NamedTuple):
+    """Pose in NED (depth positive down; psi heading, phi roll, theta pitch), body velocities, each
+    thruster's shaft speed (rpm) and the thrust it produced over the last step (N). A NamedTuple:
+    cheap to build, which matters at tens of thousands of steps a second."""
 
     north: float
     east: float
@@ -67,76 +137,334 @@ class State:
     w: float = 0.0
     r: float = 0.0
     rpm: tuple[float, ...] = ()
+    phi: float = 0.0
+    theta: float = 0.0
+    p: float = 0.0
+    q: float = 0.0
+    thrust: tuple[float, ...] = ()
 
     def speed(self) -> float:
+        """Speed over ground, m/s."""
         return math.sqrt(self.u * self.u + self.v * self.v + self.w * self.w)
 
 
 @dataclass(frozen=True)
 class Environment:
-    """Water current in NED (m/s) and the flat seabed's depth."""
+    """What the step runs under: the water current (NED, m/s), the seabed's depth, an external force
+    on the vehicle (NED, N; the tether) and which thrusters have failed (0-based)."""
 
     current_n: float = 0.0
     current_e: float = 0.0
     current_d: float = 0.0
     seabed_depth: float = 1e9
+    force_n: float = 0.0
+    force_e: float = 0.0
+    force_d: float = 0.0
+    failed: frozenset[int] = frozenset()
 
 
-def thrust_of(rpm: float, k_fwd: float, k_rev: float) -> float:
+def _poly(c: tuple[float, ...], x: float) -> float:
+    y = 0.0
+    for a in reversed(c):
+        y = y * x + a
+    return y
+
+
+def thrust_of(
+    rpm: float,
+    k_fwd: float,
+    k_rev: float,
+    va: float = 0.0,
+    diameter: float = 1.0,
+    kt_fwd: tuple[float, ...] = (1.0,),
+    kt_rev: tuple[float, ...] = (1.0,),
+) -> float:
+    """Thrust of one thruster at shaft speed ``rpm`` with the water coming in at ``va`` along its axis."""
     n = rpm / 60.0
-    return (k_fwd if n >= 0.0 else k_rev) * abs(n) * n
+    if n == 0.0:
+        return 0.0
+    j = va / (n * diameter)
+    j = J_MAX if j > J_MAX else (-J_MAX if j < -J_MAX else j)
+    if n > 0.0:
+        k, sh = k_fwd, _poly(kt_fwd, j)
+    else:
+        k, sh = k_rev, _poly(kt_rev, j)
+    sh = SHAPE_MIN if sh < SHAPE_MIN else (SHAPE_MAX if sh > SHAPE_MAX else sh)
+    return k * sh * abs(n) * n
 
 
 def thrusts(rpm: tuple[float, ...], p: PlantParams) -> tuple[float, ...]:
+    """Bollard (J = 0) thrust per thruster."""
     return tuple(thrust_of(x, p.k_forward[i], p.k_reverse[i]) for i, x in enumerate(rpm))
 
 
-def generalized_force(f: tuple[float, ...], p: PlantParams) -> tuple[float, float, float, float]:
-    """tau = T f in surge, sway, heave, yaw."""
-    return tuple(sum(row[i] * f[i] for i in range(len(f))) for row in p.config4)  # type: ignore[return-value]
+def generalized_force(f: tuple[float, ...], p: PlantParams) -> tuple[float, ...]:
+    """tau = T f in all six DOF."""
+    return tuple(sum(row[i] * f[i] for i in range(len(f))) for row in p.config)
 
 
-def _deriv(
-    x: tuple[float, ...], tau: tuple[float, float, float, float], p: PlantParams, cur_b: tuple[float, float, float]
-) -> tuple[float, ...]:
-    _n, _e, _d, psi, u, v, w, r = x
-    m11, m22, m33, m66 = p.mass
-    dl, dq = p.d_lin, p.d_quad
-    ur, vr, wr = u - cur_b[0], v - cur_b[1], w - cur_b[2]
-    c, s = math.cos(psi), math.sin(psi)
-    du = (tau[0] + m22 * vr * r - (dl[0] + dq[0] * abs(ur)) * ur) / m11
-    dv = (tau[1] - m11 * ur * r - (dl[1] + dq[1] * abs(vr)) * vr) / m22
-    dw = (tau[2] - p.net_buoyancy_n - (dl[2] + dq[2] * abs(wr)) * wr) / m33
-    dr = (tau[3] - (m22 - m11) * ur * vr - (dl[3] + dq[3] * abs(r)) * r) / m66
-    return (u * c - v * s, u * s + v * c, w, r, du, dv, dw, dr)
+def _mass_inverse(P: PlantParams) -> np.ndarray:
+    m = P.mass_kg
+    ix, iy, iz = P.inertia
+    xg, yg, zg = P.cog
+    mrb = np.array(
+        [
+            [m, 0, 0, 0, m * zg, -m * yg],
+            [0, m, 0, -m * zg, 0, m * xg],
+            [0, 0, m, m * yg, -m * xg, 0],
+            [0, -m * zg, m * yg, ix, 0, 0],
+            [m * zg, 0, -m * xg, 0, iy, 0],
+            [-m * yg, m * xg, 0, 0, 0, iz],
+        ],
+        dtype=float,
+    )
+    mi = np.linalg.inv(mrb + np.diag(P.added_mass))
+    mi[np.abs(mi) < 1e-15] = 0.0
+    return mi
+
+
+def _make_deriv(P: PlantParams, general: bool = False) -> Deriv:
+    """The right-hand side for one vehicle, its constants bound in a closure:
+    f(phi, theta, psi, u, v, w, p, q, r, tau (6), current NED (3)) -> (eta_dot, nu_dot).
+    Position does not enter the dynamics, so it is not an argument. With the centres of gravity and
+    buoyancy on the z axis (both shipped vehicles) a specialised closure drops the terms that are
+    zero; ``general`` forces the full one (the tests check that both agree)."""
+    m = P.mass_kg
+    ix, iy, iz = P.inertia
+    xg, yg, zg = P.cog
+    xb, yb, zb = P.cob
+    a1, a2, a3, a4, a5, a6 = P.added_mass
+    l1, l2, l3, l4, l5, l6 = P.d_lin
+    q1, q2, q3, q4, q5, q6 = P.d_quad
+    weight = m * GRAVITY
+    buoy = weight + P.net_buoyancy_n
+    wmb = weight - buoy
+    gx, gy, gz = xg * weight - xb * buoy, yg * weight - yb * buoy, zg * weight - zb * buoy
+    mi = _mass_inverse(P)
+    rows = tuple(tuple((j, float(mi[i, j])) for j in range(6) if mi[i, j] != 0.0) for i in range(6))
+    cos, sin = math.cos, math.sin
+    on_z = xg == yg == xb == yb == 0.0 and not general
+
+    def f_general(
+        phi: float, th: float, psi: float, u: float, v: float, w: float, p: float, q: float, r: float,
+        tx: float, ty: float, tz: float, tk: float, tm: float, tn: float, cn: float, ce: float, cd: float,
+    ) -> tuple[float, ...]:  # fmt: skip
+        cph, sph, cth, sth, cps, sps = cos(phi), sin(phi), cos(th), sin(th), cos(psi), sin(psi)
+        r11 = cps * cth
+        r12 = cps * sth * sph - sps * cph
+        r13 = sps * sph + cps * cph * sth
+        r21 = sps * cth
+        r22 = cps * cph + sps * sth * sph
+        r23 = sps * sth * cph - cps * sph
+        r31, r32, r33 = -sth, cth * sph, cth * cph
+        # current in the body frame, velocity relative to the water
+        uc = r11 * cn + r21 * ce + r31 * cd
+        vc = r12 * cn + r22 * ce + r32 * cd
+        wc = r13 * cn + r23 * ce + r33 * cd
+        ur, vr, wr = u - uc, v - vc, w - wc
+        # rigid-body Coriolis: m [w x v + w x (w x r_g)] and w x (I w) + m r_g x (w x v)
+        wvx, wvy, wvz = q * w - r * v, r * u - p * w, p * v - q * u
+        wgx, wgy, wgz = q * zg - r * yg, r * xg - p * zg, p * yg - q * xg
+        crx = m * (wvx + q * wgz - r * wgy)
+        cry = m * (wvy + r * wgx - p * wgz)
+        crz = m * (wvz + p * wgy - q * wgx)
+        crk = (iz - iy) * q * r + m * (yg * wvz - zg * wvy)
+        crm = (ix - iz) * r * p + m * (zg * wvx - xg * wvz)
+        crn = (iy - ix) * p * q + m * (xg * wvy - yg * wvx)
+        # added-mass Coriolis of the relative motion: [w x a1 ; v_r x a1 + w x a2]
+        b1, b2, b3 = a1 * ur, a2 * vr, a3 * wr
+        b4, b5, b6 = a4 * p, a5 * q, a6 * r
+        cax = q * b3 - r * b2
+        cay = r * b1 - p * b3
+        caz = p * b2 - q * b1
+        cak = vr * b3 - wr * b2 + q * b6 - r * b5
+        cam = wr * b1 - ur * b3 + r * b4 - p * b6
+        can = ur * b2 - vr * b1 + p * b5 - q * b4
+        # the current turning with the body: M_A (w x nu_c)
+        kx, ky, kz = a1 * (q * wc - r * vc), a2 * (r * uc - p * wc), a3 * (p * vc - q * uc)
+        # restoring forces g(eta)
+        cc, cs = cth * cph, cth * sph
+        h = (
+            tx - crx - cax - kx - (l1 + q1 * abs(ur)) * ur - wmb * sth,
+            ty - cry - cay - ky - (l2 + q2 * abs(vr)) * vr + wmb * cs,
+            tz - crz - caz - kz - (l3 + q3 * abs(wr)) * wr + wmb * cc,
+            tk - crk - cak - (l4 + q4 * abs(p)) * p + gy * cc - gz * cs,
+            tm - crm - cam - (l5 + q5 * abs(q)) * q - gz * sth - gx * cc,
+            tn - crn - can - (l6 + q6 * abs(r)) * r + gx * cs + gy * sth,
+        )
+        du, dv, dw, dp, dq, dr = (sum(c * h[j] for j, c in row) for row in rows)
+        cth = cth if cth > 1e-6 else 1e-6  # keep the Euler-angle kinematics finite at +-90 deg pitch
+        a = q * sph + r * cph
+        return (
+            r11 * u + r12 * v + r13 * w, r21 * u + r22 * v + r23 * w, r31 * u + r32 * v + r33 * w,
+            p + a * sth / cth, q * cph - r * sph, a / cth,
+            du, dv, dw, dp, dq, dr,
+        )  # fmt: skip
+
+    sparse = ((0, 0), (0, 4), (1, 1), (1, 3), (2, 2), (3, 1), (3, 3), (4, 0), (4, 4), (5, 5))
+    if not on_z or any(mi[i, j] != 0.0 for i in range(6) for j in range(6) if (i, j) not in sparse):
+        return f_general
+    m00, m04, m11, m13, m22, m31, m33, m40, m44, m55 = (float(mi[i, j]) for i, j in sparse)
+    mzg = m * zg
+    izy, ixz, iyx = iz - iy, ix - iz, iy - ix
+
+    def f_on_z(
+        phi: float, th: float, psi: float, u: float, v: float, w: float, p: float, q: float, r: float,
+        tx: float, ty: float, tz: float, tk: float, tm: float, tn: float, cn: float, ce: float, cd: float,
+    ) -> tuple[float, ...]:  # fmt: skip
+        # the same terms as f_general with x_g = y_g = x_b = y_b = 0 and M^-1's zeros dropped
+        cph, sph, cth, sth, cps, sps = cos(phi), sin(phi), cos(th), sin(th), cos(psi), sin(psi)
+        r11 = cps * cth
+        r12 = cps * sth * sph - sps * cph
+        r13 = sps * sph + cps * cph * sth
+        r21 = sps * cth
+        r22 = cps * cph + sps * sth * sph
+        r23 = sps * sth * cph - cps * sph
+        r32, r33 = cth * sph, cth * cph
+        if cn or ce or cd:
+            uc = r11 * cn + r21 * ce - sth * cd
+            vc = r12 * cn + r22 * ce + r32 * cd
+            wc = r13 * cn + r23 * ce + r33 * cd
+            ur, vr, wr = u - uc, v - vc, w - wc
+            kx, ky, kz = a1 * (q * wc - r * vc), a2 * (r * uc - p * wc), a3 * (p * vc - q * uc)
+        else:
+            ur, vr, wr = u, v, w
+            kx = ky = kz = 0.0
+        wvx, wvy, wvz = q * w - r * v, r * u - p * w, p * v - q * u
+        b1, b2, b3 = a1 * ur, a2 * vr, a3 * wr
+        b4, b5, b6 = a4 * p, a5 * q, a6 * r
+        h1 = tx - m * (wvx + r * p * zg) - q * b3 + r * b2 - kx - (l1 + q1 * abs(ur)) * ur - wmb * sth
+        h2 = ty - m * (wvy + r * q * zg) - r * b1 + p * b3 - ky - (l2 + q2 * abs(vr)) * vr + wmb * r32
+        h3 = tz - m * (wvz - (p * p + q * q) * zg) - p * b2 + q * b1 - kz - (l3 + q3 * abs(wr)) * wr + wmb * r33
+        h4 = tk - izy * q * r + mzg * wvy - vr * b3 + wr * b2 - q * b6 + r * b5 - (l4 + q4 * abs(p)) * p - gz * r32
+        h5 = tm - ixz * r * p - mzg * wvx - wr * b1 + ur * b3 - r * b4 + p * b6 - (l5 + q5 * abs(q)) * q - gz * sth
+        h6 = tn - iyx * p * q - ur * b2 + vr * b1 - p * b5 + q * b4 - (l6 + q6 * abs(r)) * r
+        cth = cth if cth > 1e-6 else 1e-6
+        a = q * sph + r * cph
+        return (
+            r11 * u + r12 * v + r13 * w, r21 * u + r22 * v + r23 * w, -sth * u + r32 * v + r33 * w,
+            p + a * sth / cth, q * cph - r * sph, a / cth,
+            m00 * h1 + m04 * h5, m11 * h2 + m13 * h4, m22 * h3, m31 * h2 + m33 * h4, m40 * h1 + m44 * h5, m55 * h6,
+        )  # fmt: skip
+
+    return f_on_z
 
 
 def step(state: State, rpm_cmd: tuple[float, ...], env: Environment, p: PlantParams, dt: float) -> State:
-    """Advance one physics step: exact first-order thruster lag, then RK4 of the rigid-body model with
-    the thrust held over the step. Pure: same inputs, same output."""
-    nthr = p.n_thrusters
+    """Advance one physics step: saturation and the exact first-order thruster lag, thrust from the
+    mid-step shaft speed at the step's advance ratios, then RK4 of the rigid-body model with thrust
+    and environment held over the step. Pure: same inputs, same output."""
+    nthr = len(p.k_forward)
     rpm0 = state.rpm or (0.0,) * nthr
-    cmd = tuple(max(-p.max_rpm[i], min(p.max_rpm[i], rpm_cmd[i])) for i in range(nthr))
-    a = math.exp(-dt / p.thruster_tc_s)
-    rpm1 = tuple(cmd[i] + (rpm0[i] - cmd[i]) * a for i in range(nthr))
-    mid = tuple(0.5 * (rpm0[i] + rpm1[i]) for i in range(nthr))
-    tau = generalized_force(thrusts(mid, p), p)
+    a = p._cache.get(dt)
+    if a is None:
+        a = p._cache[dt] = math.exp(-dt / p.thruster_tc_s)  # type: ignore[assignment]
+    failed = env.failed
+    phi, th, psi = state.phi, state.theta, state.psi
+    cn, ce, cd = env.current_n, env.current_e, env.current_d
+    u, v, w = state.u, state.v, state.w
+    if cn or ce or cd:  # the current in the body frame, for the advance ratios
+        cph, sph, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+        cps, sps = math.cos(psi), math.sin(psi)
+        u -= cps * cth * cn + sps * cth * ce - sth * cd
+        v -= (cps * sth * sph - sps * cph) * cn + (cps * cph + sps * sth * sph) * ce + cth * sph * cd
+        w -= (sps * sph + cps * cph * sth) * cn + (sps * sth * cph - cps * sph) * ce + cth * cph * cd
+    ktf, ktr = p.kt_forward, p.kt_reverse
+    rpm1 = []
+    f = []
+    for i, (lim, kf, kr, dia, ax, ay, az) in enumerate(p.thruster_table):
+        c = rpm_cmd[i]
+        c = lim if c > lim else (-lim if c < -lim else c)
+        if failed and i in failed:
+            c = 0.0
+        r0 = rpm0[i]
+        r1 = c + (r0 - c) * a
+        rpm1.append(r1)
+        n = (r0 + r1) / 120.0  # mid-step, rev/s
+        if n == 0.0 or (failed and i in failed):
+            f.append(0.0)
+            continue
+        j = (ax * u + ay * v + az * w) / (n * dia)
+        j = J_MAX if j > J_MAX else (-J_MAX if j < -J_MAX else j)
+        if n > 0.0:
+            k, poly = kf, ktf
+        else:
+            k, poly = kr, ktr
+        sh = 0.0
+        for coef in reversed(poly):
+            sh = sh * j + coef
+        sh = SHAPE_MIN if sh < SHAPE_MIN else (SHAPE_MAX if sh > SHAPE_MAX else sh)
+        f.append(k * sh * n * n if n > 0.0 else -k * sh * n * n)
+    tau = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    for row, i, coef in p.config_sparse:
+        tau[row] += coef * f[i]
+    # external force (NED) into the body frame, added to the thrust
+    fn_, fe_, fd_ = env.force_n, env.force_e, env.force_d
+    if fn_ or fe_ or fd_:
+        cph, sph, cth, sth, cps, sps = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th), math.cos(psi), \
+            math.sin(psi)  # fmt: skip
+        tau[0] += cps * cth * fn_ + sps * cth * fe_ - sth * fd_
+        tau[1] += (cps * sth * sph - sps * cph) * fn_ + (cps * cph + sps * sth * sph) * fe_ + cth * sph * fd_
+        tau[2] += (sps * sph + cps * cph * sth) * fn_ + (sps * sth * cph - cps * sph) * fe_ + cth * cph * fd_
+    tx, ty, tz, tk, tm, tn = tau
 
-    cb = ned_to_body(env.current_n, env.current_e, state.psi)
-    cur_b = (cb[0], cb[1], env.current_d)
-    x0 = (state.north, state.east, state.depth, state.psi, state.u, state.v, state.w, state.r)
-    k1 = _deriv(x0, tau, p, cur_b)
-    x1 = tuple(x0[i] + 0.5 * dt * k1[i] for i in range(8))
-    k2 = _deriv(x1, tau, p, cur_b)
-    x2 = tuple(x0[i] + 0.5 * dt * k2[i] for i in range(8))
-    k3 = _deriv(x2, tau, p, cur_b)
-    x3 = tuple(x0[i] + dt * k3[i] for i in range(8))
-    k4 = _deriv(x3, tau, p, cur_b)
-    xn = [x0[i] + dt / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(8)]
-    n, e, d, psi, u, v, w, r = xn
+    fx = p.deriv
+    s = state
+    f0, t0, s0, u0, v0, w0, p0, q0, r0 = s.phi, s.theta, s.psi, s.u, s.v, s.w, s.p, s.q, s.r
+    h = 0.5 * dt
+    k1 = fx(f0, t0, s0, u0, v0, w0, p0, q0, r0, tx, ty, tz, tk, tm, tn, cn, ce, cd)
+    k2 = fx(
+        f0 + h * k1[3], t0 + h * k1[4], s0 + h * k1[5], u0 + h * k1[6], v0 + h * k1[7], w0 + h * k1[8],
+        p0 + h * k1[9], q0 + h * k1[10], r0 + h * k1[11], tx, ty, tz, tk, tm, tn, cn, ce, cd,
+    )  # fmt: skip
+    k3 = fx(
+        f0 + h * k2[3], t0 + h * k2[4], s0 + h * k2[5], u0 + h * k2[6], v0 + h * k2[7], w0 + h * k2[8],
+        p0 + h * k2[9], q0 + h * k2[10], r0 + h * k2[11], tx, ty, tz, tk, tm, tn, cn, ce, cd,
+    )  # fmt: skip
+    k4 = fx(
+        f0 + dt * k3[3], t0 + dt * k3[4], s0 + dt * k3[5], u0 + dt * k3[6], v0 + dt * k3[7], w0 + dt * k3[8],
+        p0 + dt * k3[9], q0 + dt * k3[10], r0 + dt * k3[11], tx, ty, tz, tk, tm, tn, cn, ce, cd,
+    )  # fmt: skip
+    d6 = dt / 6.0
+    n = s.north + d6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
+    e = s.east + d6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
+    d = s.depth + d6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
+    ph = f0 + d6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3])
+    th2 = t0 + d6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4])
+    ps = s0 + d6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5])
+    u2 = u0 + d6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6])
+    v2 = v0 + d6 * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7])
+    w2 = w0 + d6 * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8])
+    p2 = p0 + d6 * (k1[9] + 2.0 * (k2[9] + k3[9]) + k4[9])
+    q2 = q0 + d6 * (k1[10] + 2.0 * (k2[10] + k3[10]) + k4[10])
+    r2 = r0 + d6 * (k1[11] + 2.0 * (k2[11] + k3[11]) + k4[11])
     if d < 0.0:  # the sea surface: a buoyant vehicle floats there
-        d, w = 0.0, max(w, 0.0)
-    return State(n, e, d, wrap_angle(psi), u, v, w, r, rpm1)
+        d = 0.0
+        if w2 < 0.0:
+            w2 = 0.0
+    return State(n, e, d, wrap_angle(ps), u2, v2, w2, r2, tuple(rpm1), ph, th2, p2, q2, tuple(f))
+
+
+def thruster_power(rpm: tuple[float, ...], p: PlantParams) -> float:
+    """Electrical power of the thrusters, W: each at its max_power_w times (|rpm| / max_rpm)^3."""
+    if not p.max_power_w:
+        return 0.0
+    return sum(p.max_power_w[i] * (abs(x) / p.max_rpm[i]) ** 3 for i, x in enumerate(rpm))
+
+
+def expand_command(rpm: tuple[float, ...], p: PlantParams) -> tuple[float, ...] | None:
+    """A command with one rpm per thruster, or per command channel (e.g. Minerva's four, the vertical
+    pair sharing one), as one rpm per thruster; None if it has neither length."""
+    n = len(p.k_forward)
+    if len(rpm) == n:
+        return tuple(rpm)
+    if p.channels and len(rpm) == len(p.channels):
+        out = [0.0] * n
+        for value, chan in zip(rpm, p.channels, strict=True):
+            for i in chan:
+                out[i] = value
+        return tuple(out)
+    return None
 
 
 @dataclass(frozen=True)
@@ -149,26 +477,41 @@ class Contact:
 
 
 def resolve_contacts(
-    s: State, seabed_depth: float, obstacles: list[tuple[int, float, float, float, float]], hull_radius: float
+    s: State,
+    seabed_depth: float,
+    obstacles: list[tuple[int, float, float, float, float]],
+    hull_radius: float,
+    slope: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[State, list[Contact]]:
     """Solid seabed and obstacles: a hull sphere that penetrates is put back on the surface it hit and
-    stopped there. Returns the corrected state and the contacts of this step."""
-    contacts: list[Contact] = []
+    stopped there. ``seabed_depth`` is the seabed under the vehicle, ``slope`` its gradient (depth per
+    metre north, east). Returns the corrected state and the contacts of this step."""
     n, e, d = s.north, s.east, s.depth
+    gn, ge = slope
+    clearance = hull_radius * math.sqrt(1.0 + gn * gn + ge * ge)  # vertical gap that touches a tilted plane
+    if d + clearance <= seabed_depth and not obstacles:
+        return s, []
+    contacts: list[Contact] = []
     u, v, w, r = s.u, s.v, s.w, s.r
-    if d + hull_radius > seabed_depth:
-        d = seabed_depth - hull_radius
+    stopped = False
+    if d + clearance > seabed_depth:
+        d = seabed_depth - clearance
         w = min(w, 0.0)
         contacts.append(Contact("seabed", None, n, e, seabed_depth))
     for oid, on, oe, od, diam in obstacles:
         dn, de, dd = n - on, e - oe, d - od
-        dist = math.sqrt(dn * dn + de * de + dd * dd)
         reach = diam / 2.0 + hull_radius
+        if abs(dn) >= reach or abs(de) >= reach or abs(dd) >= reach:
+            continue
+        dist = math.sqrt(dn * dn + de * de + dd * dd)
         if dist < reach:
             k = reach / dist if dist > 1e-9 else 1.0
             n, e, d = on + dn * k, oe + de * k, od + dd * k
-            u = v = w = r = 0.0
+            stopped = True
             contacts.append(Contact("obstacle", oid, n, e, d))
     if not contacts:
         return s, contacts
-    return State(n, e, d, s.psi, u, v, w, r, s.rpm), contacts
+    if stopped:
+        u = v = w = r = 0.0
+        return s._replace(north=n, east=e, depth=d, u=u, v=v, w=w, r=r, p=0.0, q=0.0), contacts
+    return s._replace(north=n, east=e, depth=d, w=w), contacts

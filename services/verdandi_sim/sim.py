@@ -1,5 +1,10 @@
-"""The simulator as plain data and functions: the world of a scenario, the vehicle state, the clock
-and the sensor stream. The service adapter only moves its inputs and outputs over zenoh."""
+"""The simulator as plain data and functions: the world of a scenario, the vehicle state, the clock,
+the sensor streams, the tether and battery, and the events that change them. The service adapter only
+moves its inputs and outputs over zenoh.
+
+Each lockstep step k goes: fire the events due at t_k (so the outputs of step k already show them),
+produce the outputs of step k, then ``advance`` integrates to k+1 under the thruster command.
+"""
 
 from __future__ import annotations
 
@@ -7,19 +12,57 @@ import math
 import random
 from dataclasses import dataclass, field
 
-from common.messages import GroundTruth, Sensors
-from common.scenario import Scenario
+from common.messages import BatteryState, GroundTruth, Sensors, TargetDetection, TetherTension
+from common.scenario import (
+    CableSnag,
+    CurrentChange,
+    EventSpec,
+    LowBattery,
+    NewObstacle,
+    Scenario,
+    SensorDropoutEvent,
+    SensorNanEvent,
+    ThrusterFailure,
+)
 from common.vehicle import VehicleParams
 from services.verdandi_sim.dynamics import (
     Contact,
     Environment,
     State,
+    expand_command,
     plant_params,
     resolve_contacts,
     step,
-    thrusts,
+    thruster_power,
 )
-from services.verdandi_sim.sensors import measure
+from services.verdandi_sim.events import EventQueue, Pending, Scalar, flatten, is_sim_event
+from services.verdandi_sim.sensors import Detector, SensorSuite
+from services.verdandi_sim.world import Battery, Current, Tether
+
+#: A vehicle this slow within the dock's radius sits on it and charges.
+DOCKED_SPEED_MPS = 0.1
+
+
+@dataclass
+class Outputs:
+    """Everything Verdandi publishes for one step."""
+
+    sensors: Sensors
+    truth: GroundTruth
+    tether: TetherTension
+    battery: BatteryState
+    detections: list[TargetDetection]
+
+
+@dataclass
+class Applied:
+    """An event as it took effect (or ended), for the log and the run summary."""
+
+    kind: str  # "event_applied", "event_ended", "event_triggered" (for the mission layer), "battery_empty"
+    t_s: float
+    step: int
+    message: str
+    data: dict[str, Scalar]
 
 
 @dataclass
@@ -34,19 +77,126 @@ class Simulator:
         self.params = plant_params(self.vehicle, sc.vehicle.net_buoyancy_n)
         st = sc.vehicle.start
         self.state = State(st.north, st.east, st.depth, math.radians(st.heading), rpm=(0.0,) * self.params.n_thrusters)
-        self.env = Environment(seabed_depth=sc.world.seabed_depth)
         self.obstacles = [(o.id, o.north, o.east, o.depth, o.diameter) for o in sc.world.obstacles]
+        self.slope = (sc.world.seabed_slope.north, sc.world.seabed_slope.east)
         self.dt = sc.sim.step_s
         self.substeps = round(sc.sim.step_s * sc.sim.physics_hz)
-        self.rng = random.Random(f"verdandi-sensors-{sc.seed}")
+        self.vessel = sc.vessel_at()
+        self.sensors = SensorSuite(sc.sensors, sc.seed, self.vessel)
+        self.sonar = Detector.make("sonar", sc.sensors.sonar, sc.seed)
+        self.camera = Detector.make("camera", sc.sensors.camera, sc.seed)
+        self.current = Current.from_spec(sc.world.current, sc.seed)
+        self.tether = Tether(sc.tether, self.vessel, random.Random(f"verdandi-tether-{sc.seed}"))
+        b, vb = sc.vehicle.battery, self.vehicle.battery
+        self.battery = Battery(
+            b.capacity_wh or vb.capacity_wh, b.initial_soc, b.low_threshold, vb.hotel_load_w, vb.charge_power_w
+        )
+        self.failed: dict[int, float] = {}  # 0-based thruster -> until (inf: for good)
+        self.ends: list[tuple[float, str, str, dict[str, Scalar]]] = []  # (until, event, message, data)
+        self.queue = EventQueue.from_scenario(sc.events)
+        self.log: list[Applied] = []
+        self._empty_logged = False
 
     @property
     def t(self) -> float:
         return round(self.step_index * self.dt, 9)
 
-    def outputs(self) -> tuple[Sensors, GroundTruth]:
+    def seabed_here(self, s: State | None = None) -> float:
+        s = s or self.state
+        return self.scenario.seabed_at(s.north, s.east)
+
+    def environment(self) -> Environment:
+        s = self.state
+        cn, ce, cd = self.current.value()
+        fn, fe, fd = self.tether.stretch_force(s.north, s.east, s.depth)
+        failed = frozenset(self.failed) if self.failed else frozenset()
+        return Environment(cn, ce, cd, self.seabed_here(), fn, fe, fd, failed)
+
+    # ------------------------------------------------------------------ events
+
+    def inject(self, spec: EventSpec) -> None:
+        """Queue a run-time event (thread-safe); it fires at the next step boundary its trigger allows."""
+        self.queue.inject(spec)
+
+    def take_log(self) -> list[Applied]:
+        out, self.log = self.log, []
+        return out
+
+    def _note(self, kind: str, message: str, data: dict[str, Scalar]) -> None:
+        self.log.append(Applied(kind, self.t, self.step_index, message, data))
+
+    def fire_due_events(self) -> None:
+        """End expired faults, then apply the events whose trigger holds now."""
+        t = self.t
+        left = []
+        for until, name, msg, data in self.ends:
+            if t + 1e-9 >= until:
+                if name == "thruster_failure":
+                    self.failed.pop(int(data["thruster"]) - 1, None)  # type: ignore[arg-type]
+                self._note("event_ended", msg, {"event": name, **data})
+            else:
+                left.append((until, name, msg, data))
+        self.ends = left
+        s = self.state
+        for ev in self.queue.due(t, (s.north, s.east, s.depth)):
+            self.apply(ev)
+
+    def apply(self, ev: Pending) -> None:
+        """Make one event take effect now and log it."""
+        spec, t = ev.spec, self.t
+        data: dict[str, Scalar] = {"origin": ev.source, "index": ev.index, **flatten(spec)}
+        if not is_sim_event(spec):
+            self._note("event_triggered", f"{spec.event} (for the mission layer)", data)
+            return
+        msg = spec.event
+        if isinstance(spec, CableSnag):
+            extra = spec.tension_n if spec.tension_n is not None else self.scenario.tether.snag_tension_n
+            self.tether.snag(t + spec.duration_s, extra)
+            msg = f"cable snag: +{extra:.0f} N for {spec.duration_s:g} s"
+            self.ends.append((t + spec.duration_s, spec.event, "cable snag cleared", {}))
+        elif isinstance(spec, LowBattery):
+            b = self.battery
+            b.soc = spec.soc if spec.soc is not None else max(0.0, b.low_threshold - 0.01)
+            msg = f"battery set to {b.soc:.0%}"
+            data["soc_now"] = b.soc
+        elif isinstance(spec, SensorDropoutEvent | SensorNanEvent):
+            kind = "dropout" if isinstance(spec, SensorDropoutEvent) else "nan"
+            self.sensors.fault(spec.sensor, kind, t + spec.duration_s)
+            msg = f"{spec.sensor} {'drops out' if kind == 'dropout' else 'sends NaN'} for {spec.duration_s:g} s"
+            self.ends.append((t + spec.duration_s, spec.event, f"{spec.sensor} back", {"sensor": spec.sensor}))
+        elif isinstance(spec, ThrusterFailure):
+            i = spec.thruster - 1
+            if i >= self.params.n_thrusters:
+                self._note("event_rejected", f"thruster {spec.thruster} does not exist", data)
+                return
+            until = t + spec.duration_s if spec.duration_s is not None else math.inf
+            self.failed[i] = until
+            name = self.vehicle.thrusters.names[i]
+            msg = f"thruster {spec.thruster} ({name}) failed" + (
+                f" for {spec.duration_s:g} s" if spec.duration_s is not None else ""
+            )
+            if math.isfinite(until):
+                self.ends.append((until, spec.event, f"thruster {spec.thruster} back", {"thruster": spec.thruster}))
+        elif isinstance(spec, CurrentChange):
+            c = spec.current
+            self.current.set_constant(c.north, c.east, c.down)
+            msg = f"current now N {c.north:g} E {c.east:g} D {c.down:g} m/s"
+        elif isinstance(spec, NewObstacle):
+            o = spec.obstacle
+            self.obstacles = [x for x in self.obstacles if x[0] != o.id] + [
+                (o.id, o.north, o.east, o.depth, o.diameter)
+            ]
+            msg = f"new obstacle {o.id} (diameter {o.diameter:g} m)"
+        self._note("event_applied", msg, data)
+
+    # ------------------------------------------------------------------ outputs
+
+    def outputs(self) -> Outputs:
+        """Fire the events due now, then measure: step k's messages."""
+        self.fire_due_events()
         s, k, t = self.state, self.step_index, self.t
-        sensors = measure(s, k, t, self.env.seabed_depth, self.scenario.sensors, self.rng)
+        seabed = self.seabed_here()
+        sensors = self.sensors.measure(s, k, t, seabed)
         truth = GroundTruth(
             step=k,
             t_s=t,
@@ -59,21 +209,70 @@ class Simulator:
             w=s.w,
             r=s.r,
             speed=s.speed(),
-            altitude=self.env.seabed_depth - s.depth,
-            thrust=list(thrusts(s.rpm, self.params)),
+            altitude=seabed - s.depth,
+            thrust=list(s.thrust or (0.0,) * self.params.n_thrusters),
             in_contact=bool(self.contacts_active),
+            roll=s.phi,
+            pitch=s.theta,
+            p=s.p,
+            q=s.q,
         )
-        return sensors, truth
+        cn, ce, _ = self.current.value()
+        thr = self.scenario.tether
+        tension = self.tether.measure(t, s.north, s.east, s.depth, math.hypot(cn, ce))
+        tether = TetherTension(
+            step=k,
+            t_s=t,
+            tension_n=tension,
+            alarm=tension > thr.alarm_threshold_n,
+            alarm_threshold_n=thr.alarm_threshold_n,
+        )
+        b = self.battery
+        battery = BatteryState(
+            step=k, t_s=t, soc=b.soc, low=b.low, low_threshold=b.low_threshold, charging=b.charging, power_w=b.power_w
+        )
+        detections: list[TargetDetection] = []
+        tg = self.scenario.world.target
+        if tg is not None:
+            for det in (self.sonar, self.camera):
+                d = det.detect(s, k, t, (tg.north, tg.east, tg.depth))
+                if d is not None:
+                    detections.append(d)
+        return Outputs(sensors, truth, tether, battery, detections)
+
+    # ------------------------------------------------------------------ integration
+
+    def command(self, rpm: tuple[float, ...] | list[float]) -> tuple[float, ...] | None:
+        """A thruster command as one rpm per thruster (it may come per channel); None if malformed."""
+        return expand_command(tuple(rpm), self.params)
+
+    def docked(self) -> bool:
+        d = self.scenario.world.dock
+        s = self.state
+        if d is None:
+            return False
+        near = math.dist((s.north, s.east, s.depth), (d.north, d.east, d.depth)) <= d.radius_m
+        return near and s.speed() <= DOCKED_SPEED_MPS
 
     def advance(self, rpm_cmd: tuple[float, ...]) -> list[Contact]:
-        """Integrate one control step under ``rpm_cmd``; return contacts that began during it."""
+        """Integrate one control step under ``rpm_cmd`` (one rpm per thruster); return the contacts that
+        began during it."""
+        if self.battery.empty:
+            rpm_cmd = (0.0,) * self.params.n_thrusters
+            if not self._empty_logged:
+                self._empty_logged = True
+                self._note("battery_empty", "battery empty: thrusters unpowered", {})
+        env = self.environment()
         h = self.dt / self.substeps
         new: list[Contact] = []
         touching: set[tuple[str, int | None]] = set()
         s = self.state
+        scenario, obstacles, radius, slope = self.scenario, self.obstacles, self.params.hull_radius_m, self.slope
+        flat = slope == (0.0, 0.0)
         for _ in range(self.substeps):
-            s = step(s, rpm_cmd, self.env, self.params, h)
-            s, contacts = resolve_contacts(s, self.env.seabed_depth, self.obstacles, self.params.hull_radius_m)
+            s = step(s, rpm_cmd, env, self.params, h)
+            seabed = env.seabed_depth if flat else scenario.seabed_at(s.north, s.east)
+            s, contacts = resolve_contacts(s, seabed, obstacles, radius, slope)
             for c in contacts:
                 tag = (c.what, c.obstacle_id)
                 if tag not in self.contacts_active and tag not in touching:
@@ -81,5 +280,7 @@ class Simulator:
                 touching.add(tag)
         self.state = s
         self.contacts_active = touching
+        self.current.advance(self.dt)
+        self.battery.advance(thruster_power(s.rpm, self.params), self.docked(), self.dt)
         self.step_index += 1
         return new
