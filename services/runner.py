@@ -4,6 +4,7 @@ DIR/summary.json. Exit code: 0 mission completed, 1 not completed, 2 bad input."
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -259,6 +260,11 @@ def run_mission(
             if now - last_print >= 1.0 and monitor.first_clock_wall is not None:
                 say(monitor.progress())
                 last_print = now
+        if not aborted and not signals.hit.is_set():
+            # Verdandi exits once it has published the end of the run (--exit-on-finish); its samples
+            # are then all at the router, so the quiet wait below only covers the last hop.
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                next(p for p in procs if p.name == "verdandi").popen.wait(10.0)
         _quiesce(monitor)  # the last events of the final step may still be on their way
         if signals.hit.is_set():
             aborted = aborted or "interrupted"
