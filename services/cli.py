@@ -35,6 +35,57 @@ def _cmd_router(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plan(a: argparse.Namespace) -> int:
+    from services.frigg_autonomy.planner.api import METHODS, PlanningInputError, plan_files, resolve
+    from services.frigg_autonomy.planner.heuristics import HEURISTICS
+    from services.frigg_autonomy.planner.search import SEARCHES
+
+    if a.list:
+        print("searches:   " + " ".join(SEARCHES))
+        print("heuristics: " + " ".join(HEURISTICS))
+        print("methods (thesis presets):")
+        for name, m in METHODS.items():
+            extra = (" --helpful" if m.helpful else "") + (f" --weight {m.weight:g}" if m.search == "wastar" else "")
+            print(f"  {name:<5} = --search {m.search} --heuristic {m.heuristic}{extra}   {m.about}")
+        return 0
+    if not a.domain or not a.problem:
+        print("error: rov plan needs DOMAIN and PROBLEM (or --list)", file=sys.stderr)
+        return 2
+    try:
+        search, heuristic, helpful, weight = resolve(a.search, a.heuristic, a.method, a.helpful, a.weight)
+        r = plan_files(a.domain, a.problem, search, heuristic, helpful, weight, a.time_limit)
+    except (ValueError, PlanningInputError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(r.to_dict(), indent=2))
+    elif r.solved:
+        print("\n".join(r.plan))
+        print(
+            f"; {r.length} steps, {r.expanded} expanded, {r.generated} generated, {r.evaluated} evaluated; "
+            f"parse {r.parse_time_s * 1000:.1f} ms, ground {r.ground_time_s * 1000:.1f} ms, "
+            f"search {r.search_time_s * 1000:.1f} ms ({search}/{heuristic}{'/helpful' if helpful else ''})",
+            file=sys.stderr,
+        )
+    if not r.solved:
+        print(f"no plan: {r.reason}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_validate(a: argparse.Namespace) -> int:
+    from services.frigg_autonomy.planner.pddl_io import PlanningInputError
+    from services.frigg_autonomy.planner.validate import validate_files
+
+    try:
+        v = validate_files(a.domain, a.problem, a.plan)
+    except (ValueError, PlanningInputError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(v.message, file=sys.stdout if v.valid else sys.stderr)
+    return 0 if v.valid else 1
+
+
 def _cmd_schema(a: argparse.Namespace) -> int:
     from common.messages import MODELS
     from common.scenario import scenario_schema
@@ -81,6 +132,25 @@ def build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--vehicle", default="minerva", help=argparse.SUPPRESS)
     ro.add_argument("--connect-timeout-s", type=float, default=30.0, help=argparse.SUPPRESS)
     ro.set_defaults(func=_cmd_router)
+
+    pl = sub.add_parser("plan", help="plan a STRIPS/PDDL problem and print the plan in IPC format")
+    pl.add_argument("domain", nargs="?", help="PDDL domain file")
+    pl.add_argument("problem", nargs="?", help="PDDL problem file")
+    pl.add_argument("--search", help="search algorithm (see --list)")
+    pl.add_argument("--heuristic", help="heuristic (see --list)")
+    pl.add_argument("--method", help="a thesis preset: bfs, hps, ffs or hffs (explicit options override it)")
+    pl.add_argument("--helpful", action="store_true", help="restrict successors to FF's helpful actions")
+    pl.add_argument("--weight", type=float, help="wastar weight W in f = g + W h (default 5)")
+    pl.add_argument("--time-limit", type=float, metavar="SECONDS", help="give up after this long")
+    pl.add_argument("--json", action="store_true", help="print statistics and plan as one JSON object")
+    pl.add_argument("--list", action="store_true", help="list searches, heuristics and presets")
+    pl.set_defaults(func=_cmd_plan)
+
+    va = sub.add_parser("validate", help="check a plan step by step against a PDDL domain and problem")
+    va.add_argument("domain")
+    va.add_argument("problem")
+    va.add_argument("plan", help="plan file, one (action arg ...) a line")
+    va.set_defaults(func=_cmd_validate)
 
     s = sub.add_parser("schema", help="print a JSON schema")
     s.add_argument("what", choices=("scenario", "messages"))

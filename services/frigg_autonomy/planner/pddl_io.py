@@ -1,0 +1,331 @@
+"""PDDL in: parse with the `pddl` library, check what it leaves unchecked, and turn it into a small
+lifted representation the grounder works on.
+
+Supported: STRIPS with ``:typing``, ``:negative-preconditions`` and ``:equality`` (a superset of what
+pyperplan accepts). Anything else is refused with the file, a line and what is wrong, since a planner
+that silently ignores a construct returns wrong plans.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pddl.exceptions
+from pddl.logic.base import And, Not
+from pddl.logic.predicates import EqualTo, Predicate
+from pddl.parser.domain import DomainParser
+from pddl.parser.problem import ProblemParser
+
+SUPPORTED_REQUIREMENTS = {"strips", "typing", "negative-preconditions", "equality"}
+ROOT_TYPE = "object"
+
+
+class PlanningInputError(ValueError):
+    """Bad planning input; the message names the file, a line where known, and the problem."""
+
+    def __init__(self, path: str, message: str, line: int | None = None) -> None:
+        self.path, self.line = path, line
+        super().__init__(f"{path}{f':{line}' if line else ''}: {message}")
+
+
+@dataclass(frozen=True)
+class Atom:
+    predicate: str
+    args: tuple[str, ...]  # variables start with "?"
+
+    def __str__(self) -> str:
+        return f"({' '.join((self.predicate, *self.args))})"
+
+
+@dataclass(frozen=True)
+class Literal:
+    atom: Atom
+    positive: bool = True
+
+
+@dataclass(frozen=True)
+class Equality:
+    left: str
+    right: str
+    positive: bool = True
+
+
+@dataclass
+class ActionSchema:
+    name: str
+    params: list[tuple[str, str]]  # (?var, type)
+    pre: list[Literal]
+    eqs: list[Equality]
+    add: list[Atom]
+    delete: list[Atom]
+
+
+@dataclass
+class Domain:
+    name: str
+    requirements: set[str]
+    parents: dict[str, str]  # type -> parent type
+    constants: dict[str, str]  # name -> type
+    predicates: dict[str, int]  # name -> arity
+    actions: list[ActionSchema]
+    path: str = ""
+
+    def ancestors(self, t: str) -> list[str]:
+        out = [t]
+        while t in self.parents and self.parents[t] != t:
+            t = self.parents[t]
+            out.append(t)
+        if ROOT_TYPE not in out:
+            out.append(ROOT_TYPE)
+        return out
+
+
+@dataclass
+class Problem:
+    name: str
+    domain_name: str
+    objects: dict[str, str]  # name -> type, constants of the domain included
+    init: list[Atom]
+    goal: list[Literal]
+    goal_eqs: list[Equality] = field(default_factory=list)
+    path: str = ""
+
+
+def _line(text: str, pattern: str) -> int | None:
+    m = re.search(pattern, text, re.IGNORECASE)
+    return text.count("\n", 0, m.start()) + 1 if m else None
+
+
+def _read(path: str | Path) -> str:
+    try:
+        return Path(path).read_text()
+    except OSError as exc:
+        raise PlanningInputError(str(path), f"cannot read: {exc.strerror}") from None
+
+
+def _add_requirement(text: str, req: str) -> str:
+    m = re.search(r"\(\s*:requirements", text)
+    if m:
+        return text[: m.end()] + f" :{req}" + text[m.end() :]
+    m = re.search(r"\(\s*domain\s+[^\s)]+\s*\)", text)
+    if m is None:
+        return text
+    return text[: m.end()] + f" (:requirements :{req})" + text[m.end() :]
+
+
+_PARSERS: dict[str, Callable[[str], object]] = {}
+
+
+def _parser(kind: str) -> Callable[[str], object]:
+    """Building the library's lark parser costs more than parsing a small file: keep one per kind."""
+    if kind not in _PARSERS:
+        _PARSERS[kind] = DomainParser() if kind == "domain" else ProblemParser()
+    return _PARSERS[kind]
+
+
+def _parse_with_lib(kind: str, path: str, text: str) -> object:
+    low = text.lower()  # PDDL is case-insensitive; the library's keywords are not
+    for _ in range(len(SUPPORTED_REQUIREMENTS) + 1):
+        try:
+            return _parser(kind)(low)
+        except pddl.exceptions.PDDLMissingRequirementError as exc:
+            # Like pyperplan, accept a supported feature used without being declared (many IPC
+            # files use types without :typing); refuse the rest.
+            m = re.search(r":([a-z-]+) not found", str(exc))
+            if kind != "domain" or m is None or m.group(1) not in SUPPORTED_REQUIREMENTS:
+                raise PlanningInputError(path, f"unsupported requirement: {exc}") from None
+            low = _add_requirement(low, m.group(1))
+        except Exception as exc:
+            _raise_parse_error(kind, path, exc)
+    raise PlanningInputError(path, f"{kind} does not parse: requirements could not be completed")
+
+
+def _raise_parse_error(kind: str, path: str, exc: Exception) -> None:
+    """lark's errors carry line and column; the pddl library's own do not."""
+    line = getattr(exc, "line", None)
+    col = getattr(exc, "column", None)
+    msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    where = f" (column {col})" if col and col > 0 else ""
+    raise PlanningInputError(
+        path, f"{kind} does not parse{where}: {msg}", line if line and line > 0 else None
+    ) from None
+
+
+def _name(x: object) -> str:
+    return str(x.name if hasattr(x, "name") else x).lower()  # type: ignore[attr-defined]
+
+
+def _term(t: object) -> str:
+    n = _name(t)
+    return f"?{n}" if type(t).__name__ == "Variable" else n
+
+
+def _type_of(tags: frozenset[str], path: str, what: str) -> str:
+    if len(tags) > 1:
+        raise PlanningInputError(path, f"{what}: 'either' types are not supported")
+    return next(iter(tags)).lower() if tags else ROOT_TYPE
+
+
+def _literals(f: object, path: str, text: str, where: str) -> tuple[list[Literal], list[Equality]]:
+    """Flatten a conjunction of literals and (in)equalities; refuse anything else."""
+    lits: list[Literal] = []
+    eqs: list[Equality] = []
+
+    def walk(x: object, positive: bool) -> None:
+        if x is None:
+            return
+        if isinstance(x, And):
+            if not positive:
+                raise PlanningInputError(
+                    path, f"{where}: a negated conjunction is not STRIPS", _line(text, r"\(\s*not\s*\(\s*and")
+                )
+            for op in x.operands:
+                walk(op, True)
+        elif isinstance(x, Not):
+            walk(x.argument, not positive)
+        elif isinstance(x, EqualTo):
+            eqs.append(Equality(_term(x.left), _term(x.right), positive))
+        elif isinstance(x, Predicate):
+            lits.append(Literal(Atom(_name(x), tuple(_term(t) for t in x.terms)), positive))
+        else:
+            kind = type(x).__name__
+            raise PlanningInputError(
+                path,
+                f"{where}: {kind} conditions are not supported (STRIPS, typing, negative preconditions, equality)",
+                _line(text, r"\((or|imply|exists|forall|when)\b"),
+            )
+
+    walk(f, True)
+    return lits, eqs
+
+
+def _effects(f: object, path: str, text: str, where: str) -> tuple[list[Atom], list[Atom]]:
+    lits, eqs = _literals(f, path, text, where)
+    if eqs:
+        raise PlanningInputError(path, f"{where}: equality in an effect", _line(text, r"\(\s*="))
+    return [lit.atom for lit in lits if lit.positive], [lit.atom for lit in lits if not lit.positive]
+
+
+def parse_domain(path: str | Path) -> Domain:
+    path = str(path)
+    text = _read(path)
+    d = _parse_with_lib("domain", path, text)
+    reqs = {str(r).lstrip(":").lower() for r in d.requirements}  # type: ignore[attr-defined]
+    bad = sorted(reqs - SUPPORTED_REQUIREMENTS)
+    if bad:
+        raise PlanningInputError(
+            path,
+            f"unsupported requirement(s) {', '.join(':' + b for b in bad)}; supported: "
+            + ", ".join(":" + s for s in sorted(SUPPORTED_REQUIREMENTS)),
+            _line(text, r":requirements"),
+        )
+    parents = {str(k).lower(): (str(v).lower() if v else ROOT_TYPE) for k, v in d.types.items()}  # type: ignore[attr-defined]
+    constants = {_name(c): _type_of(c.type_tags, path, f"constant {_name(c)}") for c in d.constants}  # type: ignore[attr-defined]
+    predicates = {_name(p): len(p.terms) for p in d.predicates}  # type: ignore[attr-defined]
+    known_types = set(parents) | {ROOT_TYPE}
+    actions: list[ActionSchema] = []
+    for a in sorted(d.actions, key=_name):  # type: ignore[attr-defined]  # a set: fix the order
+        name = _name(a)
+        where = f"action {name}"
+        params = [(_term(v), _type_of(v.type_tags, path, f"{where} parameter {_term(v)}")) for v in a.parameters]
+        pre, eqs = _literals(a.precondition, path, text, f"{where} precondition")
+        add, delete = _effects(a.effect, path, text, f"{where} effect")
+        pvars = {v for v, _ in params}
+        for v, t in params:
+            if t not in known_types:
+                raise PlanningInputError(
+                    path,
+                    f"{where}: parameter {v} has undeclared type {t}",
+                    _line(text, rf"\(:action\s+{re.escape(name)}\b"),
+                )
+        for atom in [lit.atom for lit in pre] + add + delete:
+            if atom.predicate not in predicates:
+                raise PlanningInputError(
+                    path,
+                    f"{where}: undeclared predicate {atom.predicate}",
+                    _line(text, rf"\(\s*{re.escape(atom.predicate)}[\s)]"),
+                )
+            if len(atom.args) != predicates[atom.predicate]:
+                raise PlanningInputError(
+                    path,
+                    f"{where}: {atom} has {len(atom.args)} arguments, "
+                    f"{atom.predicate} takes {predicates[atom.predicate]}",
+                    _line(text, rf"\(\s*{re.escape(atom.predicate)}[\s)]"),
+                )
+            for x in atom.args:
+                if x.startswith("?") and x not in pvars:
+                    raise PlanningInputError(
+                        path,
+                        f"{where}: {atom} uses {x}, which is not a parameter",
+                        _line(text, rf"\(:action\s+{re.escape(name)}\b"),
+                    )
+                if not x.startswith("?") and x not in constants:
+                    raise PlanningInputError(
+                        path,
+                        f"{where}: {atom} uses {x}, which is not a declared constant",
+                        _line(text, rf"\(:action\s+{re.escape(name)}\b"),
+                    )
+        if any(not lit.positive for lit in pre) and "negative-preconditions" not in reqs:
+            raise PlanningInputError(
+                path, f"{where}: negative precondition without :negative-preconditions", _line(text, r":requirements")
+            )
+        if eqs and "equality" not in reqs:
+            raise PlanningInputError(path, f"{where}: '=' without :equality", _line(text, r":requirements"))
+        actions.append(ActionSchema(name, params, pre, eqs, add, delete))
+    return Domain(_name(d), reqs, parents, constants, predicates, actions, path)
+
+
+def parse_problem(path: str | Path, domain: Domain) -> Problem:
+    path = str(path)
+    text = _read(path)
+    p = _parse_with_lib("problem", path, text)
+    dname = str(p.domain_name).lower()  # type: ignore[attr-defined]
+    if dname != domain.name:
+        raise PlanningInputError(path, f"problem is for domain {dname}, not {domain.name}", _line(text, r":domain"))
+    objects = dict(domain.constants)
+    known_types = set(domain.parents) | {ROOT_TYPE}
+    for o in p.objects:  # type: ignore[attr-defined]
+        t = _type_of(o.type_tags, path, f"object {_name(o)}")
+        if t not in known_types:
+            raise PlanningInputError(
+                path, f"object {_name(o)} has undeclared type {t}", _line(text, rf"\b{re.escape(_name(o))}\b")
+            )
+        objects[_name(o)] = t
+
+    def check(atom: Atom, where: str) -> Atom:
+        if atom.predicate not in domain.predicates:
+            raise PlanningInputError(
+                path,
+                f"{where}: undeclared predicate {atom.predicate}",
+                _line(text, rf"\(\s*{re.escape(atom.predicate)}[\s)]"),
+            )
+        if len(atom.args) != domain.predicates[atom.predicate]:
+            raise PlanningInputError(
+                path,
+                f"{where}: {atom} has the wrong number of arguments",
+                _line(text, rf"\(\s*{re.escape(atom.predicate)}[\s)]"),
+            )
+        for x in atom.args:
+            if x not in objects:
+                raise PlanningInputError(
+                    path, f"{where}: {atom} names undeclared object {x}", _line(text, rf"\b{re.escape(x)}\b")
+                )
+        return atom
+
+    init = []
+    for f in p.init:  # type: ignore[attr-defined]
+        if not isinstance(f, Predicate):
+            raise PlanningInputError(path, f"init: {f} is not a ground atom", _line(text, r":init"))
+        init.append(check(Atom(_name(f), tuple(_term(t) for t in f.terms)), "init"))
+    goal, geqs = _literals(p.goal, path, text, "goal")  # type: ignore[attr-defined]
+    for lit in goal:
+        check(lit.atom, "goal")
+    if any(not lit.positive for lit in goal) and "negative-preconditions" not in domain.requirements:
+        raise PlanningInputError(
+            path, "negative goal without :negative-preconditions in the domain", _line(text, r":goal")
+        )
+    init.sort(key=str)  # the library hands back sets; a fixed order keeps grounding deterministic
+    return Problem(_name(p), dname, objects, init, goal, geqs, path)

@@ -1,0 +1,224 @@
+"""Forward state-space searches, one signature, one registry.
+
+Every search is ``fn(task, heuristic, options) -> SearchResult``. Ties break on insertion order
+(a counter in the open list), so a run is deterministic. Counting follows pyperplan so the numbers
+compare: ``expanded`` counts states taken off the open list for expansion (the goal state included),
+``generated`` the successors produced, ``evaluated`` the heuristic calls.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from services.frigg_autonomy.planner.heuristics import Heuristic
+from services.frigg_autonomy.planner.task import Operator, Task
+
+INF = math.inf
+
+
+@dataclass(frozen=True)
+class SearchOptions:
+    weight: float = 5.0  # wastar: f = g + W h (thesis eq. 2.6)
+    helpful: bool = False  # restrict successors to helpful actions (ehc, gbfs)
+    deadline: float | None = None  # time.perf_counter() value
+
+
+@dataclass
+class SearchResult:
+    solved: bool
+    plan: list[str] = field(default_factory=list)
+    expanded: int = 0
+    generated: int = 0
+    evaluated: int = 0
+    reason: str = ""  # why there is no plan: "proven unsolvable", "dead end", "time limit"
+
+
+class _TimeUp(Exception):
+    pass
+
+
+class _Counter:
+    """Statistics and the time limit, shared by the searches."""
+
+    def __init__(self, h: Heuristic | None, deadline: float | None) -> None:
+        self.h, self.deadline = h, deadline
+        self.expanded = self.generated = self.evaluated = 0
+
+    def eval(self, state: int) -> float:
+        self.evaluated += 1
+        return self.h(state)  # type: ignore[misc]
+
+    def expand(self) -> None:
+        self.expanded += 1
+        if self.deadline is not None and not self.expanded & 127 and time.perf_counter() > self.deadline:
+            raise _TimeUp
+
+    def result(self, plan: list[str] | None, reason: str = "") -> SearchResult:
+        return SearchResult(plan is not None, plan or [], self.expanded, self.generated, self.evaluated, reason)
+
+
+def _extract(parents: dict[int, tuple[int, Operator] | None], state: int) -> list[str]:
+    plan = []
+    while True:
+        link = parents[state]
+        if link is None:
+            return plan[::-1]
+        state, op = link
+        plan.append(op.name)
+
+
+def breadth_first(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
+    """Blind breadth-first search with duplicate detection: optimal in plan length."""
+    c = _Counter(None, opt.deadline)
+    parents: dict[int, tuple[int, Operator] | None] = {task.init: None}
+    queue = deque([task.init])
+    try:
+        while queue:
+            s = queue.popleft()
+            c.expand()
+            if task.is_goal(s):
+                return c.result(_extract(parents, s))
+            for op, t in task.successors(s):
+                c.generated += 1
+                if t not in parents:
+                    parents[t] = (s, op)
+                    queue.append(t)
+    except _TimeUp:
+        return c.result(None, "time limit")
+    return c.result(None, "proven unsolvable")
+
+
+def _best_first(
+    task: Task, h: Heuristic, opt: SearchOptions, priority: Callable[[int, float], float], prune: bool
+) -> SearchResult:
+    """Eager best-first search on ``priority(g, h)`` (ties: smaller h, then insertion order), with
+    re-opening when a cheaper path to a state turns up."""
+    c = _Counter(h, opt.deadline)
+    h0 = c.eval(task.init)
+    if h0 == INF:
+        return c.result(None, "proven unsolvable" if h.admissible or not prune else "dead end")
+    g_of = {task.init: 0}
+    parents: dict[int, tuple[int, Operator] | None] = {task.init: None}
+    tie = 0
+    open_: list[tuple[float, float, int, int, int]] = [(priority(0, h0), h0, 0, 0, task.init)]
+    pop, push = heapq.heappop, heapq.heappush
+    try:
+        while open_:
+            _f, _h, _t, g, s = pop(open_)
+            if g_of[s] != g:
+                continue  # a stale entry: the state was reached more cheaply since
+            c.expand()
+            if task.is_goal(s):
+                return c.result(_extract(parents, s))
+            succ = task.successors(s)
+            if prune:
+                allowed = {id(op) for op in (h.helpful(s) or ())}
+                succ = [(op, t) for op, t in succ if id(op) in allowed]
+            for op, t in succ:
+                c.generated += 1
+                ng = g + op.cost
+                if ng < g_of.get(t, INF):
+                    ht = c.eval(t)
+                    if ht == INF:
+                        continue
+                    g_of[t] = ng
+                    parents[t] = (s, op)
+                    tie += 1
+                    push(open_, (priority(ng, ht), ht, tie, ng, t))
+    except _TimeUp:
+        return c.result(None, "time limit")
+    return c.result(None, "dead end" if prune else "proven unsolvable")
+
+
+def gbfs(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
+    """Greedy best-first on h. With helpful actions, successors are pruned to them; if that pruned
+    search fails, it is rerun unpruned, so the answer stays complete."""
+    r = _best_first(task, h, opt, lambda g, hv: hv, prune=opt.helpful)
+    if r.solved or not opt.helpful or r.reason == "time limit":
+        return r
+    r2 = _best_first(task, h, opt, lambda g, hv: hv, prune=False)
+    r2.expanded += r.expanded
+    r2.generated += r.generated
+    r2.evaluated += r.evaluated
+    return r2
+
+
+def astar(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
+    """A*: f = g + h; optimal with an admissible heuristic (blind, hmax)."""
+    return _best_first(task, h, opt, lambda g, hv: g + hv, prune=False)
+
+
+def wastar(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
+    """Weighted A*, thesis eq. 2.6: f = g + W h (W from options, default 5)."""
+    w = opt.weight
+    return _best_first(task, h, opt, lambda g, hv: g + w * hv, prune=False)
+
+
+def ehc(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
+    """Enforced hill-climbing (thesis algorithm 2): breadth-first from the current state to any
+    state of strictly smaller h, commit, repeat. On a dead end, fall back as FF does to a complete
+    best-first search (weighted A*, W = 5) from the initial state."""
+    c = _Counter(h, opt.deadline)
+    s = task.init
+    hs = c.eval(s)
+    plan: list[str] = []
+    try:
+        if hs == INF:
+            return c.result(None, "proven unsolvable" if h.admissible else "dead end")
+        while hs != 0 or not task.is_goal(s):
+            found = None
+            seen = {s}
+            queue: deque[tuple[int, list[str]]] = deque([(s, [])])
+            while queue and found is None:
+                u, path = queue.popleft()
+                c.expand()
+                succ = task.successors(u)
+                if opt.helpful:
+                    allowed = {id(op) for op in (h.helpful(u) or ())}
+                    succ = [(op, t) for op, t in succ if id(op) in allowed]
+                for op, t in succ:
+                    c.generated += 1
+                    if t in seen:
+                        continue
+                    seen.add(t)
+                    ht = c.eval(t)
+                    if ht == INF:
+                        continue
+                    if ht < hs or (ht == 0 and task.is_goal(t)):
+                        found = (t, ht, [*path, op.name])
+                        break
+                    queue.append((t, [*path, op.name]))
+            if found is None:
+                break
+            s, hs, steps = found
+            plan += steps
+            if task.is_goal(s):
+                return c.result(plan)
+        if task.is_goal(s):
+            return c.result(plan)
+    except _TimeUp:
+        return c.result(None, "time limit")
+    # dead end: FF's fallback
+    r = wastar(task, h, SearchOptions(weight=5.0, deadline=opt.deadline))
+    r.expanded += c.expanded
+    r.generated += c.generated
+    r.evaluated += c.evaluated
+    return r
+
+
+SEARCHES: dict[str, Callable[[Task, Heuristic, SearchOptions], SearchResult]] = {
+    "breadth_first": breadth_first,
+    "gbfs": gbfs,
+    "astar": astar,
+    "wastar": wastar,
+    "ehc": ehc,
+}
+#: Searches that return optimal plans when given an admissible heuristic.
+OPTIMAL = {"breadth_first", "astar"}
+#: Searches that can use helpful actions.
+USES_HELPFUL = {"gbfs", "ehc"}
