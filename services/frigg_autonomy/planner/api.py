@@ -68,8 +68,9 @@ def resolve(
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
         m = METHODS[method]
+        own = search is None and heuristic is None  # the preset's helpful flag fits only its own pair
         search, heuristic = search or m.search, heuristic or m.heuristic
-        helpful, weight = helpful or m.helpful, weight if weight is not None else m.weight
+        helpful, weight = helpful or (m.helpful and own), weight if weight is not None else m.weight
     search = search or "gbfs"
     heuristic = heuristic or ("blind" if search == "breadth_first" else "hff")
     weight = 5.0 if weight is None else weight

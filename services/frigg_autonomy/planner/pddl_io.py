@@ -132,6 +132,7 @@ def _parse_with_lib(kind: str, path: str, text: str) -> object:
         try:
             return _parser(kind)(low)
         except pddl.exceptions.PDDLMissingRequirementError as exc:
+            _PARSERS.pop(kind, None)  # the library's parser keeps state from a failed parse
             # Like pyperplan, accept a supported feature used without being declared (many IPC
             # files use types without :typing); refuse the rest.
             m = re.search(r":([a-z-]+) not found", str(exc))
@@ -139,6 +140,7 @@ def _parse_with_lib(kind: str, path: str, text: str) -> object:
                 raise PlanningInputError(path, f"unsupported requirement: {exc}") from None
             low = _add_requirement(low, m.group(1))
         except Exception as exc:
+            _PARSERS.pop(kind, None)
             _raise_parse_error(kind, path, exc)
     raise PlanningInputError(path, f"{kind} does not parse: requirements could not be completed")
 

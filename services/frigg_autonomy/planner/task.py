@@ -7,6 +7,7 @@ pyperplan uses. Operators carry both masks (for search) and index lists (for the
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 
@@ -107,3 +108,33 @@ class Task:
 
     def describe(self, state: int) -> list[str]:
         return [self.facts[i] for i in bits(state)]
+
+
+@dataclass(frozen=True)
+class Action:
+    """A ground action for :func:`build_task`, in fact names."""
+
+    name: str
+    pre: tuple[str, ...] = ()
+    add: tuple[str, ...] = ()
+    delete: tuple[str, ...] = ()
+    neg: tuple[str, ...] = ()  # facts that must be false
+
+
+def build_task(
+    name: str, init: Sequence[str], goal: Sequence[str], actions: Sequence[Action], goal_neg: Sequence[str] = ()
+) -> Task:
+    """Build a task straight from Python (the ROV layers do this from a scenario), no PDDL needed.
+    Facts are any strings; they are numbered in sorted order so the task does not depend on the
+    order of the lists."""
+    names = sorted({*init, *goal, *goal_neg, *(f for a in actions for f in (*a.pre, *a.add, *a.delete, *a.neg))})
+    idx = {f: i for i, f in enumerate(names)}
+
+    def m(fs: Sequence[str]) -> int:
+        return mask_of([idx[f] for f in fs])
+
+    ops = []
+    for a in actions:
+        add = m(a.add)
+        ops.append(Operator(a.name, m(a.pre), m(a.neg), add, m(a.delete) & ~add))
+    return Task(name, names, m(init), m(goal), ops, goal_neg=m(goal_neg))

@@ -1,0 +1,273 @@
+"""The planning library: every registered search x heuristic on IPC tasks, checked by the validator;
+optimal searches agree; bad input is named; random tasks (hypothesis) keep all of it honest."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from services.frigg_autonomy.planner.api import load_task, plan_files, plan_task, resolve
+from services.frigg_autonomy.planner.heuristics import HEURISTICS
+from services.frigg_autonomy.planner.pddl_io import PlanningInputError, parse_domain, parse_problem
+from services.frigg_autonomy.planner.search import OPTIMAL, SEARCHES, USES_HELPFUL
+from services.frigg_autonomy.planner.task import Action, build_task
+from services.frigg_autonomy.planner.validate import parse_plan_text, validate
+from tests.conftest import ROOT
+
+PDDL = ROOT.parent / "shared" / "pddl"
+#: Tasks that every combination solves in seconds on a 2-core machine.
+SAMPLE = [
+    "blocks/task01", "blocks/task03", "gripper/task01", "logistics/task01", "depot/task01", "miconic/task03",
+    "rovers/task01", "satellite/task01", "zenotravel/task01", "elevators/task01", "freecell/task01",
+]  # fmt: skip
+
+
+def combos() -> list[tuple[str, str, bool]]:
+    out = []
+    for s in SEARCHES:
+        for h in ["blind"] if s == "breadth_first" else HEURISTICS:
+            out.append((s, h, False))
+            if s in USES_HELPFUL and h == "hff":
+                out.append((s, h, True))
+    return out
+
+
+def files(name: str) -> tuple[Path, Path]:
+    dom, task = name.split("/")
+    return PDDL / dom / "domain.pddl", PDDL / dom / f"{task}.pddl"
+
+
+@pytest.fixture(scope="module")
+def grounded() -> dict[str, tuple]:
+    out = {}
+    for name in SAMPLE:
+        d, p = files(name)
+        task, _, _, _ = load_task(d, p)
+        dom = parse_domain(d)
+        out[name] = (task, dom, parse_problem(p, dom))
+    return out
+
+
+@pytest.mark.parametrize("combo", combos(), ids=lambda c: f"{c[0]}-{c[1]}{'-helpful' if c[2] else ''}")
+@pytest.mark.parametrize("name", SAMPLE)
+def test_every_search_and_heuristic_solves_and_the_validator_agrees(name, combo, grounded):
+    task, dom, prob = grounded[name]
+    r = plan_task(task, *combo, time_limit_s=60)
+    assert r.solved, r.reason
+    assert r.length == len(r.plan) and r.expanded > 0 and r.generated >= r.expanded - 1
+    v = validate(dom, prob, parse_plan_text("\n".join(r.plan)))
+    assert v.valid, v.message
+
+
+@pytest.mark.parametrize("name", SAMPLE)
+def test_optimal_searches_agree_on_the_optimal_length(name, grounded):
+    task = grounded[name][0]
+    lengths = {
+        (s, h): plan_task(task, s, h).length for s, h, _ in combos() if s in OPTIMAL and HEURISTICS[h].admissible
+    }
+    assert len(set(lengths.values())) == 1, lengths
+    for s, h, helpful in combos():  # nobody beats the optimum
+        r = plan_task(task, s, h, helpful)
+        assert r.length >= next(iter(lengths.values()))
+
+
+def test_runs_are_deterministic():
+    d, p = files("logistics/task01")
+    a = plan_files(d, p, "gbfs", "hff")
+    b = plan_files(d, p, "gbfs", "hff")
+    assert (a.plan, a.expanded, a.generated, a.evaluated) == (b.plan, b.expanded, b.generated, b.evaluated)
+
+
+# ------------------------------------------------------------------ bad input and no plan
+
+
+def write(tmp_path: Path, name: str, text: str) -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+DOMAIN = """(define (domain door)
+  (:requirements :strips :typing :negative-preconditions :equality)
+  (:types room)
+  (:predicates (at ?r - room) (locked) (link ?a - room ?b - room))
+  (:action go :parameters (?a - room ?b - room)
+     :precondition (and (at ?a) (link ?a ?b) (not (locked)) (not (= ?a ?b)))
+     :effect (and (at ?b) (not (at ?a))))
+  (:action lock :parameters () :precondition (not (locked)) :effect (locked)))
+"""
+PROBLEM = """(define (problem p) (:domain door) (:objects a b c - room)
+  (:init (at a) (link a b) (link b c) (link a a))
+  (:goal (and (at c) (not (at a)))))
+"""
+
+
+def test_negative_preconditions_and_equality(tmp_path):
+    d, p = write(tmp_path, "d.pddl", DOMAIN), write(tmp_path, "p.pddl", PROBLEM)
+    for s, h, helpful in combos():
+        r = plan_files(d, p, s, h, helpful)
+        assert r.plan == ["(go a b)", "(go b c)"], (s, h, r)
+
+
+def test_locked_door_is_proven_unsolvable(tmp_path):
+    d = write(tmp_path, "d.pddl", DOMAIN)
+    p = write(tmp_path, "p.pddl", PROBLEM.replace("(link a a))", "(link a a) (locked))"))
+    r = plan_files(d, p, "breadth_first", "blind")
+    assert not r.solved and r.reason.startswith("proven unsolvable")
+    r = plan_files(d, p, "gbfs", "hff")
+    assert not r.solved and "unsolvable" in r.reason
+
+
+def test_unreachable_goal_is_caught_by_grounding(tmp_path):
+    d = write(tmp_path, "d.pddl", DOMAIN)
+    p = write(tmp_path, "p.pddl", PROBLEM.replace("(link b c)", ""))
+    r = plan_files(d, p, "gbfs", "hff")
+    assert not r.solved and r.reason == "proven unsolvable: goal fact (at c) is unreachable"
+
+
+def test_time_limit(tmp_path):
+    d, p = files("elevators/task05")
+    r = plan_files(d, p, "astar", "blind", time_limit_s=0.2)
+    assert not r.solved and r.reason == "time limit" and r.total_time_s < 5
+
+
+@pytest.mark.parametrize(
+    ("edit", "expect"),
+    [
+        (lambda t: t.replace(":equality)", ":equality :conditional-effects)"), "unsupported requirement"),
+        (lambda t: t.replace("(at ?b)", "(at ?b ?a)"), "action go: (at ?b ?a) has 2 arguments, at takes 1"),
+        (lambda t: t.replace("(locked)) :effect", "(lockd)) :effect"), "undeclared predicate lockd"),
+        (lambda t: t.replace("(at ?b) (not", "(at ?z) (not"), "uses ?z, which is not a parameter"),
+        (lambda t: t.replace(":effect (locked)))", ":effect (locked))"), "does not parse"),
+        (lambda t: t.replace("(not (locked))", "(or (locked) (at ?a))", 1), "unsupported requirement"),
+    ],
+)
+def test_bad_domains_name_the_file_and_problem(tmp_path, edit, expect):
+    d = write(tmp_path, "d.pddl", edit(DOMAIN))
+    p = write(tmp_path, "p.pddl", PROBLEM)
+    with pytest.raises(PlanningInputError) as e:
+        plan_files(d, p)
+    assert str(e.value).startswith(str(d)) and expect in str(e.value)
+
+
+def test_parse_error_gives_the_line(tmp_path):
+    text = DOMAIN.replace(":effect (and (at ?b)", ":effect (and (at ?b) :oops")
+    line = next(i for i, ln in enumerate(text.splitlines(), 1) if ":oops" in ln)
+    d = write(tmp_path, "d.pddl", text)
+    with pytest.raises(PlanningInputError, match=rf"{d}:{line}: domain does not parse"):
+        parse_domain(d)
+
+
+def test_bad_problems(tmp_path):
+    d = write(tmp_path, "d.pddl", DOMAIN)
+    for text, expect in [
+        (PROBLEM.replace("(:domain door)", "(:domain window)"), "problem is for domain window"),
+        (PROBLEM.replace("(link b c)", "(link b d)"), "init: (link b d) names undeclared object d"),
+        (PROBLEM.replace("a b c - room", "a b c - hall"), "undeclared type hall"),
+    ]:
+        with pytest.raises(PlanningInputError, match=re.escape(expect)):
+            plan_files(d, write(tmp_path, "p.pddl", text))
+    with pytest.raises(PlanningInputError, match="cannot read"):
+        plan_files(tmp_path / "none.pddl", tmp_path / "p.pddl")
+
+
+def test_resolve_checks_choices():
+    assert resolve(None, None, "hffs", False, None) == ("ehc", "hff", True, 1.0)
+    assert resolve("astar", "hmax", "hffs", False, None)[:2] == ("astar", "hmax")  # explicit wins
+    for bad in [("dfs", None, None), (None, "lmcut", None), (None, None, "xyz")]:
+        with pytest.raises(ValueError, match="unknown"):
+            resolve(bad[0], bad[1], bad[2], False, None)
+    with pytest.raises(ValueError, match="helpful actions need"):
+        resolve("astar", "hff", None, True, None)
+
+
+# ------------------------------------------------------------------ command line
+
+
+def rov(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)  # fmt: skip
+
+
+def test_rov_plan_json_and_ipc_output(tmp_path):
+    d, p = files("blocks/task01")
+    out = rov("plan", str(d), str(p), "--method", "ffs", "--json")
+    assert out.returncode == 0
+    j = json.loads(out.stdout)
+    for k in ("solved", "plan", "length", "expanded", "generated", "evaluated", "parse_time_s", "ground_time_s",
+              "search_time_s", "total_time_s"):  # fmt: skip
+        assert k in j
+    assert j["solved"] and j["length"] == len(j["plan"]) == 6
+    ipc = rov("plan", str(d), str(p), "--search", "astar", "--heuristic", "hmax")
+    assert ipc.returncode == 0 and len(ipc.stdout.splitlines()) == 6
+    plan = write(tmp_path, "plan.txt", ipc.stdout)
+    assert rov("validate", str(d), str(p), str(plan)).returncode == 0
+    lines = ipc.stdout.splitlines()
+    bad = write(tmp_path, "bad.txt", "\n".join(lines[1:]))
+    v = rov("validate", str(d), str(p), str(bad))
+    assert v.returncode == 1 and v.stderr.startswith("step 1 (")
+
+
+def test_rov_plan_exit_codes(tmp_path):
+    d = write(tmp_path, "d.pddl", DOMAIN)
+    p = write(tmp_path, "p.pddl", PROBLEM.replace("(link a a))", "(link a a) (locked))"))
+    r = rov("plan", str(d), str(p), "--method", "bfs")
+    assert r.returncode == 1 and "no plan: proven unsolvable" in r.stderr
+    r = rov("plan", str(d), str(tmp_path / "missing.pddl"))
+    assert r.returncode == 2 and "cannot read" in r.stderr
+    r = rov("plan", str(d), str(p), "--search", "dfs")
+    assert r.returncode == 2 and "unknown search 'dfs'" in r.stderr
+    r = rov("plan", "--list")
+    assert r.returncode == 0 and all(s in r.stdout for s in [*SEARCHES, *HEURISTICS, "hffs"])
+
+
+# ------------------------------------------------------------------ random tasks
+
+
+@st.composite
+def random_tasks(draw):
+    n = draw(st.integers(2, 6))
+    facts = [f"f{i}" for i in range(n)]
+    sub = st.lists(st.sampled_from(facts), max_size=3, unique=True)
+    actions = []
+    for i in range(draw(st.integers(1, 7))):
+        pre, add, dele = draw(sub), draw(sub), draw(sub)
+        neg = draw(st.lists(st.sampled_from(facts), max_size=1, unique=True))
+        actions.append(Action(f"(a{i})", tuple(pre), tuple(add), tuple(dele), tuple(neg)))
+    init = draw(sub)
+    goal = draw(st.lists(st.sampled_from(facts), min_size=1, max_size=3, unique=True))
+    return build_task("random", init, goal, actions)
+
+
+def simulate(task, plan: list[str]) -> bool:
+    ops = {op.name: op for op in task.operators}
+    s = task.init
+    for name in plan:
+        op = ops[name]
+        if not op.applicable(s):
+            return False
+        s = op.apply(s)
+    return task.is_goal(s)
+
+
+@settings(max_examples=150, deadline=None)
+@given(random_tasks())
+def test_random_tasks(task):
+    truth = plan_task(task, "breadth_first", "blind")
+    for s, h, helpful in combos():
+        r = plan_task(task, s, h, helpful)
+        if truth.solved:
+            assert r.solved, (s, h, helpful, r.reason)
+            assert simulate(task, r.plan)
+            if s in OPTIMAL and HEURISTICS[h].admissible:
+                assert r.length == truth.length
+            assert r.length >= truth.length
+        else:
+            assert not r.solved and r.reason in ("proven unsolvable", "dead end"), (s, h, r.reason)
