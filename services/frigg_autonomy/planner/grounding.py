@@ -9,10 +9,12 @@ a backward relevance pass then drops operators and effects that cannot matter fo
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from itertools import product
+from operator import itemgetter
 
 from services.frigg_autonomy.planner.pddl_io import Atom, Domain, Equality, Problem
-from services.frigg_autonomy.planner.task import Operator, Task
+from services.frigg_autonomy.planner.task import Operator, Task, bits
 
 Fact = tuple[str, tuple[str, ...]]
 
@@ -52,6 +54,7 @@ class _Schema:
         self.neg_static = [lit.atom for lit in a.pre if not lit.positive and lit.atom.predicate not in fluent]
         self.eqs: list[Equality] = a.eqs
         self.orders: dict[int, list[tuple[Atom, bool]]] = {}
+        self.inst = _compile(self)
 
     def order(self, trigger: int | None) -> list[tuple[Atom, bool]]:
         """Join order after the trigger literal: greedily the literal sharing most bound variables
@@ -73,6 +76,90 @@ class _Schema:
             bound |= set(lit[0].args)
         self.orders[trigger] = out
         return out
+
+
+def _compile(s: _Schema) -> Callable[[tuple[str, ...]], tuple[list[Fact], ...]]:
+    """Build, once per action, a function from a binding tuple to its ground (pre, neg, add, del)
+    facts: instantiating thousands of operators through generic per-argument loops was most of
+    grounding's time."""
+    pos = {v: i for i, v in enumerate(s.vars)}
+
+    def atom_fn(a: Atom) -> Callable[[tuple[str, ...]], Fact]:
+        pred, args = a.predicate, a.args
+        if all(x[0] == "?" for x in args):
+            idx = [pos[x] for x in args]
+            if not idx:
+                return lambda b: (pred, ())
+            if len(idx) == 1:
+                i = idx[0]
+                return lambda b: (pred, (b[i],))
+            get = itemgetter(*idx)
+            return lambda b: (pred, get(b))
+        spec = [(pos[x], "") if x[0] == "?" else (-1, x) for x in args]
+        return lambda b: (pred, tuple(b[i] if i >= 0 else c for i, c in spec))
+
+    groups = [[atom_fn(a) for a in atoms] for atoms in (s.pos_fluent, s.neg_fluent, s.a.add, s.a.delete)]
+    g_pre, g_neg, g_add, g_del = groups
+    s.static_fns = ([atom_fn(a) for a in s.pos_static], [atom_fn(a) for a in s.neg_static])
+
+    def inst(b: tuple[str, ...]) -> tuple[list[Fact], ...]:
+        return [f(b) for f in g_pre], [f(b) for f in g_neg], [f(b) for f in g_add], [f(b) for f in g_del]
+
+    return inst
+
+
+#: Below this many type-correct bindings in all, enumerating them (as pyperplan does) beats the
+#: semi-naive join, whose per-binding overhead dominates on small tasks.
+ENUMERATE_LIMIT = 4000
+
+
+def _enumerate(schemas: list[_Schema], type_objs: dict[str, list[str]], statics: _Store, reach: _Store) -> list | None:
+    """Ground small tasks by enumeration: every type-correct binding that passes the static and
+    equality checks, then a relaxed-reachability fixpoint over those. None if the task is too big."""
+    static_facts = statics.all
+
+    def domain(s: _Schema, v: str) -> list[str]:
+        # unary static preconditions (the "types as predicates" of untyped domains) filter up front
+        objs = type_objs.get(s.types[v], [])
+        for a in s.pos_static:
+            if a.args == (v,):
+                objs = [o for o in objs if (a.predicate, (o,)) in static_facts]
+        return objs
+
+    domains = [[domain(s, v) for v in s.vars] for s in schemas]
+    total = 0
+    for doms in domains:
+        n = 1
+        for d in doms:
+            n *= len(d)
+        total += n
+    if total > ENUMERATE_LIMIT:
+        return None
+    cands = []
+    for s, doms in zip(schemas, domains, strict=True):
+        pos_fns, neg_fns = s.static_fns
+        at = {v: i for i, v in enumerate(s.vars)}
+        eqs = [(at.get(e.left, -1), e.left, at.get(e.right, -1), e.right, e.positive) for e in s.eqs]
+        for b in product(*doms):
+            if any(f(b) not in static_facts for f in pos_fns) or any(f(b) in static_facts for f in neg_fns):
+                continue
+            if any(((b[i] if i >= 0 else x) == (b[j] if j >= 0 else y)) != pos for i, x, j, y, pos in eqs):
+                continue
+            cands.append((s, b, s.inst(b)))
+    reached = reach.all  # only the fact set is needed from here on, not the join indexes
+    todo = cands
+    out = []
+    while True:
+        left = []
+        for c in todo:
+            if all(f in reached for f in c[2][0]):
+                out.append(c)
+                reached.update(c[2][2])
+            else:
+                left.append(c)
+        if len(left) == len(todo):
+            return out
+        todo = left
 
 
 def _unify(args: tuple[str, ...], fact: tuple[str, ...], b: dict[str, str], types_ok) -> dict[str, str] | None:
@@ -163,7 +250,10 @@ def ground(domain: Domain, problem: Problem) -> Task:
         for nb in matches(atom, fl, b, ok):
             yield from join(s, order, k + 1, nb, ok)
 
-    grounded: list[tuple[_Schema, tuple[str, ...]]] = []
+    small = _enumerate(schemas, type_objs, statics, reach)
+    if small is not None:
+        return _to_task(domain, problem, small, reach, statics)
+    grounded: list[tuple[_Schema, tuple[str, ...], tuple]] = []
     seen: set[tuple[str, tuple[str, ...]]] = set()
     delta: dict[str, list[tuple[str, ...]]] = {p: list(v) for p, v in reach.by_pred.items()}
     first = True
@@ -189,10 +279,9 @@ def ground(domain: Domain, problem: Problem) -> Task:
                     if key in seen:
                         continue
                     seen.add(key)
-                    grounded.append((s, binding))
-                    env = dict(zip(s.vars, binding, strict=True))
-                    for atom in s.a.add:
-                        pending.append((atom.predicate, tuple(x if x[0] != "?" else env[x] for x in atom.args)))
+                    facts = s.inst(binding)
+                    grounded.append((s, binding, facts))
+                    pending.extend(facts[2])
         first = False
         delta = {}
         for pred, args in pending:
@@ -203,10 +292,8 @@ def ground(domain: Domain, problem: Problem) -> Task:
 
 
 def _to_task(domain: Domain, problem: Problem, grounded, reach: _Store, statics: _Store) -> Task:
-    def inst(atom: Atom, env: dict[str, str]) -> Fact:
-        return atom.predicate, tuple(x if x[0] != "?" else env[x] for x in atom.args)
-
     # goal: statics are checked now, fluents must be reachable
+    fluent = {x.predicate for a in domain.actions for x in a.add + a.delete}
     goal_pos: list[Fact] = []
     goal_neg: list[Fact] = []
     for e in problem.goal_eqs:
@@ -214,8 +301,7 @@ def _to_task(domain: Domain, problem: Problem, grounded, reach: _Store, statics:
             raise Unreachable(f"goal equality ({e.left} = {e.right}) is false")
     for lit in problem.goal:
         f = (lit.atom.predicate, lit.atom.args)
-        is_static = lit.atom.predicate not in {x.predicate for a in domain.actions for x in a.add + a.delete}
-        if is_static:
+        if lit.atom.predicate not in fluent:
             if (f in statics.all) != lit.positive:
                 raise Unreachable(f"goal {'' if lit.positive else 'not '}{_fmt(f)} is static and false")
             continue
@@ -226,45 +312,77 @@ def _to_task(domain: Domain, problem: Problem, grounded, reach: _Store, statics:
         else:
             goal_neg.append(f)
 
-    raw = []
-    for s, binding in grounded:
-        env = dict(zip(s.vars, binding, strict=True))
-        pre = [inst(a, env) for a in s.pos_fluent]
-        neg = [f for f in (inst(a, env) for a in s.neg_fluent) if f in reach.all]  # never true: always holds
-        add = [inst(a, env) for a in s.a.add]
-        dele = [f for f in (inst(a, env) for a in s.a.delete) if f in reach.all]
-        add_set = set(add)
-        dele = [f for f in dele if f not in add_set]  # STRIPS: add wins over delete
-        raw.append((f"({' '.join((s.a.name, *binding))})", pre, neg, add, dele))
+    # number the reachable facts (sorted as tuples: deterministic, no string formatting needed)
+    facts_all = sorted(reach.all)
+    idx = {f: 1 << i for i, f in enumerate(facts_all)}
+    get = idx.get
 
-    # backward relevance: goal facts, and the preconditions of operators touching relevant facts
-    relevant = set(goal_pos) | set(goal_neg)
+    def m(fs: list[Fact]) -> int:
+        if not fs:
+            return 0
+        out = 0
+        for f in fs:
+            bit = get(f)
+            if bit is not None:  # a negative condition on a never-true fact always holds: drop it
+                out |= bit
+        return out
+
+    rows = []
+    for s, b, (pre, neg, add, dele) in grounded:
+        am = m(add)
+        rows.append((s, b, m(pre), m(neg), am, m(dele) & ~am))  # STRIPS: add wins over delete
+
+    # backward relevance from the goal: an operator matters if it adds or deletes a relevant fact, and
+    # then its conditions are relevant too; on bit sets each pass is cheap
+    rel = m(goal_pos) | m(goal_neg)
+    used = [False] * len(rows)
     changed = True
     while changed:
         changed = False
-        for _, pre, neg, add, dele in raw:
-            if any(f in relevant for f in add) or any(f in relevant for f in dele):
-                for f in (*pre, *neg):
-                    if f not in relevant:
-                        relevant.add(f)
-                        changed = True
-    facts = sorted(relevant, key=_fmt)
-    idx = {f: i for i, f in enumerate(facts)}
+        for k, (_, _, pm, nm, am, dm) in enumerate(rows):
+            if not used[k] and (am | dm) & rel:
+                used[k] = True
+                if (pm | nm) & ~rel:
+                    rel |= pm | nm
+                    changed = True
 
-    def m(fs: list[Fact]) -> int:
+    # renumber the relevant facts densely (nothing to do when every reachable fact is relevant)
+    keep = bits(rel)
+    remap = {old: new for new, old in enumerate(keep)}
+    identity = len(keep) == len(facts_all)
+
+    def dense(mask: int) -> tuple[int, ...]:
+        return tuple(bits(mask)) if identity else tuple(remap[i] for i in bits(mask & rel))
+
+    def mk(ids: tuple[int, ...]) -> int:
         out = 0
-        for f in fs:
-            if f in idx:
-                out |= 1 << idx[f]
+        for i in ids:
+            out |= 1 << i
         return out
 
     ops = []
-    for name, pre, neg, add, dele in sorted(raw, key=lambda r: r[0]):
-        a, d, pm = m(add), m(dele), m(pre)
-        if d or a & ~pm:  # an operator that changes nothing is never worth applying
-            ops.append(Operator(name, pm, m(neg), a, d))
-    init = m([(x.predicate, x.args) for x in problem.init])
-    return Task(problem.name, [_fmt(f) for f in facts], init, m(goal_pos), ops, goal_neg=m(goal_neg))
+    for k, (s, b, pm, nm, am, dm) in enumerate(rows):
+        if not used[k]:
+            continue
+        am, dm = am & rel, dm & rel
+        if not dm and not am & ~pm:  # an operator that changes nothing is never worth applying
+            continue
+        pl, al = dense(pm), dense(am)
+        name = f"({' '.join((s.a.name, *b))})"
+        if identity:
+            ops.append(Operator(name, pm, nm, am, dm, 1, pl, al))
+        else:
+            ops.append(Operator(name, mk(pl), mk(dense(nm)), mk(al), mk(dense(dm)), 1, pl, al))
+    ops.sort(key=lambda op: op.name)
+    init = mk(dense(m([(x.predicate, x.args) for x in problem.init])))
+    return Task(
+        problem.name,
+        [_fmt(facts_all[i]) for i in keep],
+        init,
+        mk(dense(m(goal_pos))),
+        ops,
+        goal_neg=mk(dense(m(goal_neg))),
+    )
 
 
 def _fmt(f: Fact) -> str:

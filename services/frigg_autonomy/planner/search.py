@@ -74,74 +74,80 @@ def _extract(parents: dict[int, tuple[int, Operator] | None], state: int) -> lis
 
 def breadth_first(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
     """Blind breadth-first search with duplicate detection: optimal in plan length."""
-    c = _Counter(None, opt.deadline)
     parents: dict[int, tuple[int, Operator] | None] = {task.init: None}
     queue = deque([task.init])
-    try:
-        while queue:
-            s = queue.popleft()
-            c.expand()
-            if task.is_goal(s):
-                return c.result(_extract(parents, s))
-            for op, t in task.successors(s):
-                c.generated += 1
-                if t not in parents:
-                    parents[t] = (s, op)
-                    queue.append(t)
-    except _TimeUp:
-        return c.result(None, "time limit")
-    return c.result(None, "proven unsolvable")
+    pop, push, succ = queue.popleft, queue.append, task.successors
+    goal, gneg = task.goal, task.goal_neg
+    deadline = opt.deadline
+    expanded = generated = 0
+    while queue:
+        s = pop()
+        expanded += 1
+        if s & goal == goal and not s & gneg:
+            return SearchResult(True, _extract(parents, s), expanded, generated, 0)
+        if deadline is not None and not expanded & 255 and time.perf_counter() > deadline:
+            return SearchResult(False, [], expanded, generated, 0, "time limit")
+        kids = succ(s)
+        generated += len(kids)
+        for op, t in kids:
+            if t not in parents:
+                parents[t] = (s, op)
+                push(t)
+    return SearchResult(False, [], expanded, generated, 0, "proven unsolvable")
 
 
-def _best_first(
-    task: Task, h: Heuristic, opt: SearchOptions, priority: Callable[[int, float], float], prune: bool
-) -> SearchResult:
-    """Eager best-first search on ``priority(g, h)`` (ties: smaller h, then insertion order), with
-    re-opening when a cheaper path to a state turns up."""
-    c = _Counter(h, opt.deadline)
-    h0 = c.eval(task.init)
+def _best_first(task: Task, h: Heuristic, opt: SearchOptions, weight: float | None, prune: bool) -> SearchResult:
+    """Eager best-first search on f = g + weight * h (weight None: f = h, greedy), ties broken on
+    smaller h, then insertion order; a state reached again more cheaply is re-opened."""
+    evaluated = 1
+    h0 = h(task.init)
     if h0 == INF:
-        return c.result(None, "proven unsolvable" if h.admissible or not prune else "dead end")
+        return SearchResult(False, [], 0, 0, 1, "proven unsolvable" if h.admissible or not prune else "dead end")
     g_of = {task.init: 0}
     parents: dict[int, tuple[int, Operator] | None] = {task.init: None}
     tie = 0
-    open_: list[tuple[float, float, int, int, int]] = [(priority(0, h0), h0, 0, 0, task.init)]
-    pop, push = heapq.heappop, heapq.heappush
-    try:
-        while open_:
-            _f, _h, _t, g, s = pop(open_)
-            if g_of[s] != g:
-                continue  # a stale entry: the state was reached more cheaply since
-            c.expand()
-            if task.is_goal(s):
-                return c.result(_extract(parents, s))
-            succ = task.successors(s)
-            if prune:
-                allowed = {id(op) for op in (h.helpful(s) or ())}
-                succ = [(op, t) for op, t in succ if id(op) in allowed]
-            for op, t in succ:
-                c.generated += 1
-                ng = g + op.cost
-                if ng < g_of.get(t, INF):
-                    ht = c.eval(t)
-                    if ht == INF:
-                        continue
-                    g_of[t] = ng
-                    parents[t] = (s, op)
-                    tie += 1
-                    push(open_, (priority(ng, ht), ht, tie, ng, t))
-    except _TimeUp:
-        return c.result(None, "time limit")
-    return c.result(None, "dead end" if prune else "proven unsolvable")
+    first = h0 if weight is None else weight * h0
+    open_: list[tuple[float, float, int, int, int]] = [(first, h0, 0, 0, task.init)]
+    pop, push, succ = heapq.heappop, heapq.heappush, task.successors
+    goal, gneg, deadline = task.goal, task.goal_neg, opt.deadline
+    get_g = g_of.get
+    helpful = h.helpful
+    expanded = generated = 0
+    while open_:
+        _f, _h, _t, g, s = pop(open_)
+        if g_of[s] != g:
+            continue  # a stale entry: the state was reached more cheaply since
+        expanded += 1
+        if s & goal == goal and not s & gneg:
+            return SearchResult(True, _extract(parents, s), expanded, generated, evaluated)
+        if deadline is not None and not expanded & 127 and time.perf_counter() > deadline:
+            return SearchResult(False, [], expanded, generated, evaluated, "time limit")
+        kids = succ(s)
+        if prune:
+            allowed = {id(op) for op in (helpful(s) or ())}
+            kids = [(op, t) for op, t in kids if id(op) in allowed]
+        generated += len(kids)
+        for op, t in kids:
+            ng = g + op.cost
+            if ng < get_g(t, INF):
+                ht = h(t)
+                evaluated += 1
+                if ht == INF:
+                    continue
+                g_of[t] = ng
+                parents[t] = (s, op)
+                tie += 1
+                push(open_, (ht if weight is None else ng + weight * ht, ht, tie, ng, t))
+    return SearchResult(False, [], expanded, generated, evaluated, "dead end" if prune else "proven unsolvable")
 
 
 def gbfs(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
     """Greedy best-first on h. With helpful actions, successors are pruned to them; if that pruned
     search fails, it is rerun unpruned, so the answer stays complete."""
-    r = _best_first(task, h, opt, lambda g, hv: hv, prune=opt.helpful)
+    r = _best_first(task, h, opt, None, prune=opt.helpful)
     if r.solved or not opt.helpful or r.reason == "time limit":
         return r
-    r2 = _best_first(task, h, opt, lambda g, hv: hv, prune=False)
+    r2 = _best_first(task, h, opt, None, prune=False)
     r2.expanded += r.expanded
     r2.generated += r.generated
     r2.evaluated += r.evaluated
@@ -150,13 +156,12 @@ def gbfs(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
 
 def astar(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
     """A*: f = g + h; optimal with an admissible heuristic (blind, hmax)."""
-    return _best_first(task, h, opt, lambda g, hv: g + hv, prune=False)
+    return _best_first(task, h, opt, 1.0, prune=False)
 
 
 def wastar(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
     """Weighted A*, thesis eq. 2.6: f = g + W h (W from options, default 5)."""
-    w = opt.weight
-    return _best_first(task, h, opt, lambda g, hv: g + w * hv, prune=False)
+    return _best_first(task, h, opt, opt.weight, prune=False)
 
 
 def ehc(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:

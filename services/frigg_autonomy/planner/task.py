@@ -10,6 +10,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+#: Up to this many successor buckets, scan them; beyond, walk the set bits of the state.
+SCAN_BUCKETS = 64
+
 
 @dataclass(slots=True)
 class Operator:
@@ -46,6 +49,29 @@ def mask_of(indices: list[int] | tuple[int, ...]) -> int:
     return m
 
 
+class _Bucket:
+    """Operators sharing a trigger fact, with their applicable subsets memoised by the projection of
+    the state onto the facts their conditions mention (bounded, so memory stays small)."""
+
+    __slots__ = ("cache", "mask", "rows")
+    LIMIT = 4096
+
+    def __init__(self, ops: list[Operator]) -> None:
+        self.rows = [(op.pre, op.neg, ~op.delete, op.add, op) for op in ops]
+        mask = 0
+        for op in ops:
+            mask |= op.pre | op.neg
+        self.mask = mask
+        self.cache: dict[int, list[tuple[int, int, Operator]]] = {}
+
+    def applicable(self, state: int) -> list[tuple[int, int, Operator]]:
+        key = state & self.mask
+        rows = [(keep, add, op) for pre, neg, keep, add, op in self.rows if key & pre == pre and not key & neg]
+        if len(self.cache) < self.LIMIT:
+            self.cache[key] = rows
+        return rows
+
+
 @dataclass
 class Task:
     """A grounded STRIPS task. ``goal`` must be true and ``goal_neg`` false in a goal state."""
@@ -56,51 +82,81 @@ class Task:
     goal: int
     operators: list[Operator]
     goal_neg: int = 0
-    _buckets: dict[int, list[Operator]] = field(default_factory=dict, repr=False)
-    _always: list[Operator] = field(default_factory=list, repr=False)
+    _buckets: dict[int, _Bucket] | None = field(default=None, repr=False)
+    _always: _Bucket | None = field(default=None, repr=False)
+    _scan: list[tuple[int, _Bucket]] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         for op in self.operators:
-            if not op.pre_list:
+            if not op.pre_list and op.pre:
                 op.pre_list = tuple(bits(op.pre))
-            if not op.add_list:
+            if not op.add_list and op.add:
                 op.add_list = tuple(bits(op.add))
-        self._index()
 
     def _index(self) -> None:
-        """Successor generator: each operator sits in the bucket of one of its preconditions, chosen
-        to be false initially where possible, so a state only looks at operators whose bucket fact
-        holds (each operator is checked at most once per state)."""
-        self._buckets, self._always = {}, []
+        """Successor generator. Each operator sits in the bucket of one of its preconditions (the one
+        most operators share), so a state only looks at buckets whose fact holds.
+        Within a bucket, which operators apply depends only on the facts the bucket's conditions
+        mention, so the answer is memoised per bucket on the state projected onto those facts: a
+        dict lookup replaces checking each operator. Built lazily, on first use: it belongs to
+        search, not to grounding."""
+        groups: dict[int, list[Operator]] = {}
+        always: list[Operator] = []
+        freq: dict[int, int] = {}
+        for op in self.operators:
+            for x in op.pre_list:
+                freq[x] = freq.get(x, 0) + 1
         for op in self.operators:
             if not op.pre_list:
-                self._always.append(op)
+                always.append(op)
                 continue
-            off = [f for f in op.pre_list if not self.init >> f & 1]
-            cands = off or list(op.pre_list)
-            f = min(cands, key=lambda x: len(self._buckets.get(x, ())))
-            self._buckets.setdefault(f, []).append(op)
+            # the most shared precondition: few, large buckets, each one memoised lookup
+            f = max(op.pre_list, key=lambda x: (freq[x], -x))
+            groups.setdefault(f, []).append(op)
+        buckets: dict[int, _Bucket] = {}
+        for f in sorted(groups):
+            buckets[f] = _Bucket(groups[f])
+        self._always = _Bucket(always) if always else None
+        self._buckets = buckets
+        # few buckets: testing each bucket's bit beats walking the state's set bits (same order)
+        self._scan = [(1 << f, b) for f, b in buckets.items()] if len(buckets) <= SCAN_BUCKETS else None
 
     def is_goal(self, state: int) -> bool:
         return state & self.goal == self.goal and not state & self.goal_neg
 
     def successors(self, state: int) -> list[tuple[Operator, int]]:
-        """Applicable operators and their successor states, in a fixed order (bucket order, then the
-        operators' order), so ties break the same way every run."""
-        out = []
+        """Applicable operators and their successor states, in a fixed order (operators without
+        preconditions, then buckets by fact number, then the operators' order), so ties break the
+        same way every run."""
         buckets = self._buckets
+        if buckets is None:
+            self._index()
+            buckets = self._buckets
+        out: list[tuple[Operator, int]] = []
+        if self._always is not None:
+            for keep, add, op in self._always.applicable(state):
+                out.append((op, (state & keep) | add))
+        scan = self._scan
+        if scan is not None:
+            for bit, b in scan:
+                if state & bit:
+                    rows = b.cache.get(state & b.mask)
+                    if rows is None:
+                        rows = b.applicable(state)
+                    for keep, add, op in rows:
+                        out.append((op, (state & keep) | add))
+            return out
         s = state
-        for op in self._always:
-            if not state & op.neg:
-                out.append((op, (state & ~op.delete) | op.add))
         while s:
             low = s & -s
             s ^= low
-            ops = buckets.get(low.bit_length() - 1)
-            if ops:
-                for op in ops:
-                    if state & op.pre == op.pre and not state & op.neg:
-                        out.append((op, (state & ~op.delete) | op.add))
+            b = buckets.get(low.bit_length() - 1)
+            if b is not None:
+                rows = b.cache.get(state & b.mask)
+                if rows is None:
+                    rows = b.applicable(state)
+                for keep, add, op in rows:
+                    out.append((op, (state & keep) | add))
         return out
 
     def applicable(self, state: int) -> list[Operator]:

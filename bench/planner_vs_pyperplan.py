@@ -1,0 +1,245 @@
+"""Our planner against pyperplan 2.1 on the same problems, side by side in one run.
+
+Baseline: pyperplan 2.1 (a bench-only dependency: pip install pyperplan==2.1), run in this process on
+the same files with the matching algorithm and heuristic pairs:
+
+    pyperplan gbf/hff   ~ ours gbfs/hff         pyperplan ehs/hff    ~ ours ehc/hff
+    pyperplan astar/hadd ~ ours astar/hadd      pyperplan astar/hmax ~ ours astar/hmax
+    pyperplan bfs       ~ ours breadth_first/blind
+
+"search" is heuristic set-up plus search (both sides), "e2e" adds parsing and grounding. Ratios are
+pyperplan time / our time. Targets (planner issue): median search speed-up >= 10x for every pair;
+grounding no slower than pyperplan's on every task; every thesis problem under 5 ms of search with
+every method. `--coverage` also checks that every ../shared/pddl task pyperplan solves with gbf/hff
+in 60 s is solved by ours (slow: it runs pyperplan on every task, in subprocesses with a timeout).
+
+    python bench/planner_vs_pyperplan.py [--quick] [--coverage] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import re
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from services.frigg_autonomy.planner import rov_tasks as rt  # noqa: E402
+from services.frigg_autonomy.planner import thesis_tables as tt  # noqa: E402
+from services.frigg_autonomy.planner.api import METHODS, load_task, plan_task  # noqa: E402
+
+PDDL = ROOT.parent / "shared" / "pddl"
+PAIRS = {  # name: (pyperplan search, pyperplan heuristic, our search, our heuristic)
+    "gbf/hff": ("gbf", "hff", "gbfs", "hff"),
+    "ehs/hff": ("ehs", "hff", "ehc", "hff"),
+    "astar/hadd": ("astar", "hadd", "astar", "hadd"),
+    "astar/hmax": ("astar", "hmax", "astar", "hmax"),
+    "bfs": ("bfs", None, "breadth_first", "blind"),
+}
+THESIS = {
+    "table7.1": (rt.GLOBAL_DOMAIN, rt.GLOBAL_TABLE_7_1),
+    "at-depth": (rt.GLOBAL_DOMAIN, rt.GLOBAL_AT_DEPTH),
+    "local": (rt.LOCAL_DOMAIN, rt.LOCAL_NORMAL),
+    "local-lowbat": (rt.LOCAL_DOMAIN, rt.LOCAL_LOW_BATTERY),
+    "table7.3": (rt.DEVICE_DOMAIN, rt.DEVICE_TABLE_7_3),
+}
+# ../shared/pddl tasks every pair solves within a few seconds in pyperplan (measured here); the blind
+# and hmax searches get the smaller ones.
+SMALL = ["blocks/task01", "blocks/task04", "gripper/task01", "logistics/task01", "depot/task01",
+         "miconic/task03", "rovers/task01", "satellite/task01", "zenotravel/task02", "freecell/task01",
+         "elevators/task01"]  # fmt: skip
+LARGER = ["blocks/task08", "gripper/task03", "logistics/task05", "depot/task02", "miconic/task10",
+          "rovers/task05", "satellite/task04", "zenotravel/task05", "freecell/task02", "elevators/task03"]  # fmt: skip
+BLIND_OK = set(SMALL) - {"elevators/task01"}
+
+
+def task_files(name: str) -> tuple[Path, Path]:
+    if name in THESIS:
+        return THESIS[name]
+    dom, t = name.split("/")
+    return PDDL / dom / "domain.pddl", PDDL / dom / f"{t}.pddl"
+
+
+class _Expansions(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.last: int | None = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        m = re.match(r"(\d+) Nodes expanded", record.getMessage())
+        if m:
+            self.last = int(m.group(1))
+
+
+def pyperplan_run(domain: Path, problem: Path, search: str, heuristic: str | None) -> dict[str, object]:
+    from pyperplan import grounding
+    from pyperplan import search as ps
+    from pyperplan.heuristics.relaxation import hAddHeuristic, hFFHeuristic, hMaxHeuristic
+    from pyperplan.pddl.parser import Parser
+
+    searches = {
+        "gbf": ps.greedy_best_first_search,
+        "ehs": ps.enforced_hillclimbing_search,
+        "astar": ps.astar_search,
+        "bfs": ps.breadth_first_search,
+    }
+    heuristics = {"hff": hFFHeuristic, "hadd": hAddHeuristic, "hmax": hMaxHeuristic}
+    counter = _Expansions()
+    root = logging.getLogger()
+    root.handlers, root.level = [counter], logging.INFO
+    t0 = time.perf_counter()
+    parser = Parser(str(domain), str(problem))
+    prob = parser.parse_problem(parser.parse_domain())
+    t1 = time.perf_counter()
+    task = grounding.ground(prob)
+    t2 = time.perf_counter()
+    plan = searches[search](task) if heuristic is None else searches[search](task, heuristics[heuristic](task))
+    t3 = time.perf_counter()
+    return {"parse": t1 - t0, "ground": t2 - t1, "search": t3 - t2, "e2e": t3 - t0,
+            "length": len(plan) if plan is not None else None, "expanded": counter.last}  # fmt: skip
+
+
+def ours_run(domain: Path, problem: Path, search: str, heuristic: str, helpful: bool = False,
+             weight: float = 5.0) -> dict[str, object]:  # fmt: skip
+    t0 = time.perf_counter()
+    task, reason, tp, tg = load_task(domain, problem)
+    if task is None:
+        return {"parse": tp, "ground": tg, "search": 0.0, "e2e": time.perf_counter() - t0, "length": None,
+                "expanded": 0, "reason": reason}  # fmt: skip
+    r = plan_task(task, search, heuristic, helpful, weight)
+    return {"parse": tp, "ground": tg, "search": r.search_time_s, "e2e": time.perf_counter() - t0,
+            "length": r.length if r.solved else None, "expanded": r.expanded, "generated": r.generated}  # fmt: skip
+
+
+def best_of(n: int, fn, *args) -> dict[str, object]:
+    """The run with the smallest search time of n (timings on a shared machine are noisy upwards)."""
+    runs = [fn(*args) for _ in range(n)]
+    return min(runs, key=lambda r: r["search"])
+
+
+def fmt_ms(x: float) -> str:
+    return f"{x * 1000:8.2f}"
+
+
+def compare(tasks_by_pair: dict[str, list[str]], repeat: int) -> bool:
+    ok = True
+    ground_ratios: dict[str, float] = {}
+    print(f"{'pair':<11} {'task':<18} {'pp search':>9} {'our search':>10} {'x':>6}  {'pp e2e':>8} {'our e2e':>8}"
+          f" {'x':>5}  {'pp exp':>7} {'our exp':>7}  {'pp len':>6} {'our len':>7}")  # fmt: skip
+    for pair, tasks in tasks_by_pair.items():
+        pps, pph, os_, oh = PAIRS[pair]
+        ratios = []
+        for name in tasks:
+            d, p = task_files(name)
+            a = best_of(repeat, pyperplan_run, d, p, pps, pph)
+            b = best_of(repeat, ours_run, d, p, os_, oh)
+            x = a["search"] / max(b["search"], 1e-9)
+            ratios.append(x)
+            if name not in THESIS:
+                ground_ratios[name] = min(ground_ratios.get(name, 1e9), a["ground"] / max(b["ground"], 1e-9))
+            same = "=" if a["expanded"] == b["expanded"] else " "
+            print(f"{pair:<11} {name:<18} {fmt_ms(a['search'])} {fmt_ms(b['search']):>10} {x:6.1f}  "
+                  f"{fmt_ms(a['e2e'])} {fmt_ms(b['e2e'])} {a['e2e'] / b['e2e']:5.1f}  "
+                  f"{a['expanded']!s:>7} {b['expanded']!s:>7}{same} {a['length']!s:>6} {b['length']!s:>7}")  # fmt: skip
+        med = statistics.median(ratios)
+        verdict = "PASS" if med >= 10 else "FAIL"
+        ok &= med >= 10
+        print(f"{pair:<11} median search speed-up {med:.1f}x (min {min(ratios):.1f}x, max {max(ratios):.1f}x)"
+              f"  target >= 10x: {verdict}\n")  # fmt: skip
+    slow = {k: v for k, v in ground_ratios.items() if v < 1.0}
+    print(f"grounding speed-up vs pyperplan per task: min {min(ground_ratios.values()):.2f}x, median "
+          f"{statistics.median(ground_ratios.values()):.1f}x; slower on: {sorted(slow) or 'none'}"
+          f"  target no slower on every task: {'PASS' if not slow else 'FAIL'}")  # fmt: skip
+    return ok and not slow
+
+
+def thesis_methods(repeat: int) -> bool:
+    """Our four methods on the thesis problems, beside the thesis's tables 7.2 and 7.4."""
+    print("\nthesis problems, our four methods (search time incl. heuristic set-up; best of "
+          f"{repeat}) beside the thesis's run time / iterations / length:")  # fmt: skip
+    ok = True
+    for name, table in (("table7.1", tt.TABLE_7_2), ("table7.3", tt.TABLE_7_4), ("local", None),
+                        ("local-lowbat", None), ("at-depth", None)):  # fmt: skip
+        d, p = task_files(name)
+        for m, preset in METHODS.items():
+            r = best_of(repeat, ours_run, d, p, preset.search, preset.heuristic, preset.helpful, preset.weight)
+            ok &= r["search"] < 0.005
+            th = table.get(m.upper()) if table else None
+            thesis = (f"   thesis {th['run_time_s'] * 1000:7.2f} ms, {th['iterations']:>3} it, len {th['plan_length']}"
+                      if th else "")  # fmt: skip
+            print(f"  {name:<13} {m:<5} ours {r['search'] * 1000:6.3f} ms, {r['expanded']:>3} expanded, "
+                  f"len {r['length']}{thesis}")  # fmt: skip
+    print(f"every thesis problem under 5 ms of search with every method: {'PASS' if ok else 'FAIL'}")
+    return ok
+
+
+def coverage(timeout: float) -> bool:
+    """Every task pyperplan's gbf/hff solves in `timeout` s must be solved by ours too."""
+    script = ("import json,sys; sys.path.insert(0, %r); from bench.planner_vs_pyperplan import %s as f; "
+              "print(json.dumps(f(*sys.argv[1:3], *sys.argv[3:5])))")  # fmt: skip
+    missed, solved_pp, tasks = [], 0, sorted(PDDL.glob("*/task*.pddl"))
+    for prob in tasks:
+        dom = prob.parent / "domain.pddl"
+        args = [str(dom), str(prob)]
+        try:
+            out = subprocess.run([sys.executable, "-c", script % (str(ROOT), "pyperplan_run"), *args, "gbf", "hff"],
+                                 capture_output=True, text=True, timeout=timeout)  # fmt: skip
+            pp = json.loads(out.stdout.strip().splitlines()[-1]) if out.returncode == 0 else None
+        except subprocess.TimeoutExpired:
+            pp = None
+        if not pp or pp["length"] is None:
+            continue
+        solved_pp += 1
+        try:
+            out = subprocess.run([sys.executable, "-c", script % (str(ROOT), "ours_run"), *args, "gbfs", "hff"],
+                                 capture_output=True, text=True, timeout=timeout)  # fmt: skip
+            ours = json.loads(out.stdout.strip().splitlines()[-1]) if out.returncode == 0 else None
+        except subprocess.TimeoutExpired:
+            ours = None
+        status = "ok" if ours and ours["length"] is not None else "MISSED"
+        if status != "ok":
+            missed.append(str(prob.relative_to(PDDL)))
+        print(f"  {prob.relative_to(PDDL)!s:<24} pyperplan {pp['e2e']:7.2f} s  ours "
+              f"{(ours or {}).get('e2e', float('nan')):7.2f} s  {status}", flush=True)  # fmt: skip
+    print(f"coverage: pyperplan gbf/hff solved {solved_pp} of {len(tasks)} tasks within {timeout:.0f} s; ours missed "
+          f"{len(missed)}: {missed or 'none'}  {'PASS' if not missed else 'FAIL'}")  # fmt: skip
+    return not missed
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small tasks only, one run each")
+    ap.add_argument("--coverage", action="store_true", help="also run the 60 s coverage check (slow)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per measurement; the fastest counts")
+    a = ap.parse_args()
+    try:
+        import pyperplan  # noqa: F401
+    except ImportError:
+        print("pyperplan is not installed: pip install pyperplan==2.1")
+        return 2
+    repeat = 1 if a.quick else a.repeat
+    thesis = list(THESIS)
+    big = [] if a.quick else LARGER
+    tasks = {
+        "gbf/hff": thesis + SMALL + big,
+        "ehs/hff": thesis + SMALL + big,
+        "astar/hadd": thesis + SMALL + big,
+        "astar/hmax": thesis + SMALL + [t for t in big if t.split("/")[0] in ("blocks", "logistics", "miconic")],
+        "bfs": thesis + sorted(BLIND_OK),
+    }
+    ok = compare(tasks, repeat)
+    ok &= thesis_methods(repeat)
+    if a.coverage:
+        ok &= coverage(60.0)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
