@@ -39,9 +39,14 @@ class VehicleSpec(_Strict):
     battery: BatterySpec = Field(default_factory=BatterySpec)
 
 
+#: The thesis's four planning methods (the planner's presets, docs/planner.md).
+PlanningMethod = Literal["bfs", "hps", "ffs", "hffs"]
+
+
 class MissionSpec(_Strict):
     operation_site: Point
     end: Point
+    global_method: PlanningMethod = Field("hps", description="planning method of global navigation (thesis: hps)")
     operations: list[dict[str, Any]] = Field(default_factory=list)
 
     @field_validator("operations")

@@ -127,3 +127,15 @@ def test_rov_schema_command():
         timeout=60,
     )
     assert p.returncode == 0 and "operation_site" in json.loads(p.stdout)["properties"]["mission"]["$ref"] + p.stdout
+
+
+def test_global_method_is_one_of_the_planner_presets():
+    from typing import get_args
+
+    from common.scenario import PlanningMethod
+    from services.frigg_autonomy.planner.api import METHODS
+
+    assert set(get_args(PlanningMethod)) == set(METHODS)
+    assert parse_scenario(GOOD, "x").mission.global_method == "hps"
+    with pytest.raises(ScenarioError, match=r"mission\.global_method: Input should be 'bfs', 'hps', 'ffs' or 'hffs'"):
+        parse_scenario(GOOD.replace("operations: []", "operations: []\n  global_method: dfs"), "x")

@@ -27,7 +27,7 @@ from common.session import (
     start_node,
     step_loop,
 )
-from services.frigg_autonomy.mission import Inputs, Mission, fixed_plan
+from services.frigg_autonomy.mission import Inputs, Mission, PlanningFailed, global_plan
 
 REALTIME_FRESH_S = 1.0
 
@@ -47,8 +47,14 @@ def main(argv: list[str] | None = None) -> int:
     except StartError as exc:
         log.error("%s", exc)
         return exc.code
-    mission = Mission(fixed_plan(scenario))
-    log.info("plan: %s", " - ".join(mission.plan_names))
+    try:
+        gp = global_plan(scenario)
+        mission = Mission(gp.actions)
+        log.info("plan (%s, %d expanded): %s", gp.method, gp.expanded, " ".join(gp.steps))
+    except PlanningFailed as exc:  # no plan: the vehicle keeps station and the mission ends failed
+        gp = None
+        mission = Mission([], state="failed", end_state="failed", reason=str(exc))
+        log.error("%s", exc)
 
     inbox = Inbox()
     node.subscribe(Clock, lambda m: inbox.put("clock", m.step, m))
@@ -76,6 +82,22 @@ def main(argv: list[str] | None = None) -> int:
             log.warning("step %d: no navigation estimate for step %d", k, k - 1)
         x = Inputs(t=clock.t_s, nav=nav, obstacle=obs, nav_fresh=nav_fresh, feed_fresh=feed_fresh)  # type: ignore[arg-type]
         cmd, events = mission.step(x)
+        if not plan_reported[0]:  # the first plan goes on the record with the planner's statistics
+            plan_reported[0] = True
+            if gp is not None:
+                node.event(
+                    "plan",
+                    " ".join(gp.steps),
+                    t_s=clock.t_s,
+                    step=k,
+                    reason="initial",
+                    method=gp.method,
+                    expanded=gp.expanded,
+                    generated=gp.generated,
+                    length=len(gp.steps),
+                )
+            else:
+                node.event("plan_failed", mission.reason, t_s=clock.t_s, step=k)
         published = ["status"]
         if cmd is not None:
             pub_sp(Setpoint(step=k, t_s=clock.t_s, **cmd.__dict__))
@@ -103,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         pub_ack(Ack(service=FRIGG, step=k, published=published, decode_errors=node.total_decode_errors))
 
     node.declare_alive()
+    plan_reported = [False]
     needs = {"clock": 0, f"ack/{NJORD}": -1, f"ack/{VSLAM}": -1}
     companions = {f"ack/{NJORD}": ("nav",), f"ack/{VSLAM}": ("obstacle",)}
     return run_service(node, lambda: step_loop(node, inbox, needs, handle, companions))

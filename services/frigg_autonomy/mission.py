@@ -1,9 +1,9 @@
-"""Frigg's deliberative execution, first slice: a fixed global-navigation action sequence.
+"""Frigg's deliberative execution of the global-navigation plan.
 
-The sequence is the thesis's global-navigation plan Launch - Descent - Transit - Operation - Transit -
-Descent (table 7.1), pruned by the 1 m rule of algorithms 5-8 (a move shorter than 1 m is not
-needed). The planner issue replaces :func:`fixed_plan` with real STRIPS planning; the actions keep
-their start / finish conditions from thesis section 5.2.1.
+:func:`global_plan` builds the global-navigation problem from the scenario by the thesis's algorithms
+5-8 (H1/H2/H3, V1/V2/V3 and the 1 m rule), plans it with the STRIPS planner and the scenario's method,
+and turns each step into an action with its start / finish conditions from thesis section 5.2.1.
+For transit_demo that is table 7.1's Launch - Descent - Transit - Operation - Transit - Descent.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from common.scenario import Scenario
 DELIBERATIVE_SPEED = 0.3  # m/s, thesis 8.4
 ARRIVAL_TOLERANCE = 1.0  # m, Transit (thesis 5.2.1)
 DEPTH_TOLERANCE = 0.2  # m, Descent: vertical moves finish on the depth, not 1 m short of it
-ONE_METRE_RULE = 1.0  # algorithms 5-8
 LAUNCH_CHECK_S = 10.0
 HEADING_FREEZE_M = 2.0  # closer than this the bearing to the waypoint is noise: keep the heading
 
@@ -171,21 +170,51 @@ class Operation:
         return Command(self.name, h.north, h.east, h.depth, h.heading), "finished"
 
 
-def fixed_plan(sc: Scenario) -> list[Action]:
-    """Launch, Descent to the site depth, Transit to the site, Operation, Transit to the end, Descent
-    to the end depth; moves under the 1 m rule are left out, as algorithms 5-8 do."""
+class PlanningFailed(Exception):
+    """No global plan: the mission cannot start; the message says why."""
+
+
+@dataclass(frozen=True)
+class GlobalPlan:
+    actions: list[Action]
+    steps: list[str]  # the planner's plan, IPC format
+    method: str
+    expanded: int
+    generated: int
+
+
+def global_plan(sc: Scenario) -> GlobalPlan:
+    """Plan global navigation for ``sc`` and map each step to an executable action."""
+    from services.frigg_autonomy.planner import rov_tasks as rt
+    from services.frigg_autonomy.planner.api import METHODS, plan_task
+    from services.frigg_autonomy.planner.grounding import Unreachable, ground
+    from services.frigg_autonomy.planner.pddl_io import parse_domain, parse_problem_text
+
     st, site, end = sc.vehicle.start, sc.mission.operation_site, sc.mission.end
-    plan: list[Action] = [Launch()]
-    if abs(st.depth - site.depth) >= ONE_METRE_RULE:
-        plan.append(Descent(site.depth, (st.north, st.east)))
-    if dist2(st.north, st.east, site.north, site.east) >= ONE_METRE_RULE:
-        plan.append(Transit(site.north, site.east, site.depth))
-    plan.append(Operation())
-    if dist2(site.north, site.east, end.north, end.east) >= ONE_METRE_RULE:
-        plan.append(Transit(end.north, end.east, site.depth))
-    if abs(site.depth - end.depth) >= ONE_METRE_RULE:
-        plan.append(Descent(end.depth, (end.north, end.east)))
-    return plan
+    pts = ((st.north, st.east, st.depth), (site.north, site.east, site.depth), (end.north, end.east, end.depth))
+    symbols = rt.global_symbols(*pts)
+    domain = parse_domain(rt.GLOBAL_DOMAIN)
+    problem = parse_problem_text(rt.global_problem_from_scenario(sc), domain, f"<global problem of {sc.name}>")
+    try:
+        task = ground(domain, problem)
+    except Unreachable as exc:
+        raise PlanningFailed(f"global navigation is unsolvable: {exc}") from None
+    m = METHODS[sc.mission.global_method]
+    r = plan_task(task, m.search, m.heuristic, m.helpful, m.weight, time_limit_s=10.0)
+    if not r.solved:
+        raise PlanningFailed(f"no global plan ({sc.mission.global_method}): {r.reason}")
+    actions: list[Action] = []
+    for step in rt.plan_waypoints(r.plan, symbols):
+        n, e, d = step.waypoint
+        if step.action == "launch":
+            actions.append(Launch())
+        elif step.action == "descent":
+            actions.append(Descent(d, (n, e)))
+        elif step.action == "transit":
+            actions.append(Transit(n, e, d))
+        else:
+            actions.append(Operation())
+    return GlobalPlan(actions, r.plan, sc.mission.global_method, r.expanded, r.generated)
 
 
 @dataclass(frozen=True)

@@ -281,8 +281,11 @@ def parse_domain(path: str | Path) -> Domain:
 
 
 def parse_problem(path: str | Path, domain: Domain) -> Problem:
-    path = str(path)
-    text = _read(path)
+    return parse_problem_text(_read(str(path)), domain, str(path))
+
+
+def parse_problem_text(text: str, domain: Domain, path: str = "<problem>") -> Problem:
+    """A problem from text (the ROV layers generate theirs); ``path`` names it in errors."""
     p = _parse_with_lib("problem", path, text)
     dname = str(p.domain_name).lower()  # type: ignore[attr-defined]
     if dname != domain.name:
