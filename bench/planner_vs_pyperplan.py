@@ -180,11 +180,15 @@ def thesis_methods(repeat: int) -> bool:
     return ok
 
 
-def coverage(timeout: float) -> bool:
-    """Every task pyperplan's gbf/hff solves in `timeout` s must be solved by ours too."""
+def coverage(timeout: float, per_domain: int | None = None) -> bool:
+    """Every task pyperplan's gbf/hff solves in `timeout` s must be solved by ours too (the first
+    `per_domain` tasks of each domain, or all)."""
     script = ("import json,sys; sys.path.insert(0, %r); from bench.planner_vs_pyperplan import %s as f; "
               "print(json.dumps(f(*sys.argv[1:3], *sys.argv[3:5])))")  # fmt: skip
-    missed, solved_pp, tasks = [], 0, sorted(PDDL.glob("*/task*.pddl"))
+    tasks = []
+    for dom in sorted(p for p in PDDL.iterdir() if p.is_dir()):
+        tasks += sorted(dom.glob("task*.pddl"))[:per_domain]
+    missed, solved_pp = [], 0
     for prob in tasks:
         dom = prob.parent / "domain.pddl"
         args = [str(dom), str(prob)]
@@ -217,6 +221,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="small tasks only, one run each")
     ap.add_argument("--coverage", action="store_true", help="also run the 60 s coverage check (slow)")
+    ap.add_argument("--coverage-tasks", type=int, metavar="N", help="coverage: only the first N tasks per domain")
+    ap.add_argument("--only-coverage", action="store_true", help="run just the coverage check")
     ap.add_argument("--repeat", type=int, default=3, help="runs per measurement; the fastest counts")
     a = ap.parse_args()
     try:
@@ -224,6 +230,8 @@ def main() -> int:
     except ImportError:
         print("pyperplan is not installed: pip install pyperplan==2.1")
         return 2
+    if a.only_coverage:
+        return 0 if coverage(60.0, a.coverage_tasks) else 1
     repeat = 1 if a.quick else a.repeat
     thesis = list(THESIS)
     big = [] if a.quick else LARGER
@@ -237,7 +245,7 @@ def main() -> int:
     ok = compare(tasks, repeat)
     ok &= thesis_methods(repeat)
     if a.coverage:
-        ok &= coverage(60.0)
+        ok &= coverage(60.0, a.coverage_tasks)
     return 0 if ok else 1
 
 
