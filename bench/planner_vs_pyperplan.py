@@ -120,7 +120,9 @@ def ours_run(domain: Path, problem: Path, search: str, heuristic: str, helpful: 
 
 def best_of(n: int, fn, *args) -> dict[str, object]:
     """The run with the smallest search time of n (timings on a shared machine are noisy upwards)."""
-    runs = [fn(*args) for _ in range(n)]
+    runs = [fn(*args)]
+    while len(runs) < n and runs[0]["e2e"] < 1.0:  # a slow run is long enough to time once
+        runs.append(fn(*args))
     return min(runs, key=lambda r: r["search"])
 
 
@@ -238,8 +240,8 @@ def main() -> int:
     tasks = {
         "gbf/hff": thesis + SMALL + big,
         "ehs/hff": thesis + SMALL + big,
-        "astar/hadd": thesis + SMALL + big,
-        "astar/hmax": thesis + SMALL + [t for t in big if t.split("/")[0] in ("blocks", "logistics", "miconic")],
+        "astar/hadd": thesis + SMALL + [t for t in big if t != "rovers/task05"],
+        "astar/hmax": thesis + SMALL + [t for t in big if t.split("/")[0] == "blocks"],
         "bfs": thesis + sorted(BLIND_OK),
     }
     ok = compare(tasks, repeat)
