@@ -38,30 +38,6 @@ class SearchResult:
     reason: str = ""  # why there is no plan: "proven unsolvable", "dead end", "time limit"
 
 
-class _TimeUp(Exception):
-    pass
-
-
-class _Counter:
-    """Statistics and the time limit, shared by the searches."""
-
-    def __init__(self, h: Heuristic | None, deadline: float | None) -> None:
-        self.h, self.deadline = h, deadline
-        self.expanded = self.generated = self.evaluated = 0
-
-    def eval(self, state: int) -> float:
-        self.evaluated += 1
-        return self.h(state)  # type: ignore[misc]
-
-    def expand(self) -> None:
-        self.expanded += 1
-        if self.deadline is not None and not self.expanded & 127 and time.perf_counter() > self.deadline:
-            raise _TimeUp
-
-    def result(self, plan: list[str] | None, reason: str = "") -> SearchResult:
-        return SearchResult(plan is not None, plan or [], self.expanded, self.generated, self.evaluated, reason)
-
-
 def _extract(parents: dict[int, tuple[int, Operator] | None], state: int) -> list[str]:
     plan = []
     while True:
@@ -167,52 +143,61 @@ def wastar(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
 def ehc(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
     """Enforced hill-climbing (thesis algorithm 2): breadth-first from the current state to any
     state of strictly smaller h, commit, repeat. On a dead end, fall back as FF does to a complete
-    best-first search (weighted A*, W = 5) from the initial state."""
-    c = _Counter(h, opt.deadline)
+    best-first search (weighted A*, W = 5) from the initial state. Each breadth-first episode keeps
+    parent links, so the path is only built for the state it commits to."""
+    succ_fn, helpful_fn, use_helpful = task.successors, h.helpful, opt.helpful
+    goal, gneg, deadline = task.goal, task.goal_neg, opt.deadline
     s = task.init
-    hs = c.eval(s)
+    hs = h(s)
+    expanded, generated, evaluated = 0, 0, 1
     plan: list[str] = []
-    try:
-        if hs == INF:
-            return c.result(None, "proven unsolvable" if h.admissible else "dead end")
-        while hs != 0 or not task.is_goal(s):
-            found = None
-            seen = {s}
-            queue: deque[tuple[int, list[str]]] = deque([(s, [])])
-            while queue and found is None:
-                u, path = queue.popleft()
-                c.expand()
-                succ = task.successors(u)
-                if opt.helpful:
-                    allowed = {id(op) for op in (h.helpful(u) or ())}
-                    succ = [(op, t) for op, t in succ if id(op) in allowed]
-                for op, t in succ:
-                    c.generated += 1
-                    if t in seen:
-                        continue
-                    seen.add(t)
-                    ht = c.eval(t)
-                    if ht == INF:
-                        continue
-                    if ht < hs or (ht == 0 and task.is_goal(t)):
-                        found = (t, ht, [*path, op.name])
-                        break
-                    queue.append((t, [*path, op.name]))
-            if found is None:
-                break
-            s, hs, steps = found
-            plan += steps
-            if task.is_goal(s):
-                return c.result(plan)
-        if task.is_goal(s):
-            return c.result(plan)
-    except _TimeUp:
-        return c.result(None, "time limit")
+    if hs == INF:
+        return SearchResult(False, [], 0, 0, 1, "proven unsolvable" if h.admissible else "dead end")
+    while not (hs == 0 and s & goal == goal and not s & gneg):
+        found: tuple[int, float] | None = None
+        parent: dict[int, tuple[int, Operator] | None] = {s: None}
+        queue = deque([s])
+        while queue and found is None:
+            u = queue.popleft()
+            expanded += 1
+            if deadline is not None and not expanded & 127 and time.perf_counter() > deadline:
+                return SearchResult(False, [], expanded, generated, evaluated, "time limit")
+            kids = succ_fn(u)
+            if use_helpful:
+                allowed = {id(op) for op in (helpful_fn(u) or ())}
+                kids = [(op, t) for op, t in kids if id(op) in allowed]
+            for op, t in kids:
+                generated += 1
+                if t in parent:
+                    continue
+                parent[t] = (u, op)
+                ht = h(t)
+                evaluated += 1
+                if ht == INF:
+                    continue
+                if ht < hs or (ht == 0 and t & goal == goal and not t & gneg):
+                    found = (t, ht)
+                    break
+                queue.append(t)
+        if found is None:
+            break
+        t, hs = found
+        steps = []
+        link = parent[t]
+        while link is not None:
+            steps.append(link[1].name)
+            link = parent[link[0]]
+        plan += reversed(steps)
+        s = t
+        if s & goal == goal and not s & gneg:
+            return SearchResult(True, plan, expanded, generated, evaluated)
+    if s & goal == goal and not s & gneg:
+        return SearchResult(True, plan, expanded, generated, evaluated)
     # dead end: FF's fallback
     r = wastar(task, h, SearchOptions(weight=5.0, deadline=opt.deadline))
-    r.expanded += c.expanded
-    r.generated += c.generated
-    r.evaluated += c.evaluated
+    r.expanded += expanded
+    r.generated += generated
+    r.evaluated += evaluated
     return r
 
 
