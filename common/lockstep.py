@@ -84,8 +84,3 @@ class Inbox:
                 ack = self.get(ack_name, needs[ack_name])
                 extra.update({n: needs[ack_name] for n in names if n in ack.published})
         return self.wait_all(extra, max(0.0, deadline - time.monotonic())) if extra else []
-
-    def wake(self) -> None:
-        """Wake every waiter (used on shutdown)."""
-        with self._cond:
-            self._cond.notify_all()

@@ -36,8 +36,3 @@ def bearing(n0: float, e0: float, n1: float, e1: float) -> float:
 def dist2(n0: float, e0: float, n1: float, e1: float) -> float:
     """Horizontal distance."""
     return math.hypot(n1 - n0, e1 - e0)
-
-
-def dist3(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
-    """Euclidean distance in NED."""
-    return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)

@@ -22,6 +22,7 @@ from common.messages import (
     TetherTension,
 )
 from common.scenario import Scenario
+from services.vslam_obstacles.feed import surface_distance
 
 #: Verdandi's event kinds that go into the summary's ``sim_events``.
 SIM_EVENT_KINDS = ("event_applied", "event_ended", "event_triggered", "event_rejected", "battery_empty")
@@ -98,10 +99,8 @@ class MissionMonitor:
     def _truth(self, m: GroundTruth) -> None:
         self.last_truth = m
         self.max_speed = max(self.max_speed, m.speed)
-        p = (m.north, m.east, m.depth)
         for o in self.scenario.world.obstacles:
-            c = math.dist(p, (o.north, o.east, o.depth)) - o.diameter / 2.0
-            self.min_clearance = min(self.min_clearance, c)
+            self.min_clearance = min(self.min_clearance, surface_distance(m, o))
 
     def _event(self, e: Event) -> None:
         self.events.append({"t_s": e.t_s, "source": e.source, "kind": e.kind, "message": e.message, **e.data})

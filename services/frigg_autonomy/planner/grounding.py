@@ -252,7 +252,7 @@ def ground(domain: Domain, problem: Problem) -> Task:
 
     small = _enumerate(schemas, type_objs, statics, reach)
     if small is not None:
-        return _to_task(domain, problem, small, reach, statics)
+        return _to_task(problem, fluent, small, reach, statics)
     grounded: list[tuple[_Schema, tuple[str, ...], tuple]] = []
     seen: set[tuple[str, tuple[str, ...]]] = set()
     delta: dict[str, list[tuple[str, ...]]] = {p: list(v) for p, v in reach.by_pred.items()}
@@ -288,12 +288,11 @@ def ground(domain: Domain, problem: Problem) -> Task:
             if reach.add(pred, args):
                 delta.setdefault(pred, []).append(args)
 
-    return _to_task(domain, problem, grounded, reach, statics)
+    return _to_task(problem, fluent, grounded, reach, statics)
 
 
-def _to_task(domain: Domain, problem: Problem, grounded, reach: _Store, statics: _Store) -> Task:
+def _to_task(problem: Problem, fluent: set[str], grounded, reach: _Store, statics: _Store) -> Task:
     # goal: statics are checked now, fluents must be reachable
-    fluent = {x.predicate for a in domain.actions for x in a.add + a.delete}
     goal_pos: list[Fact] = []
     goal_neg: list[Fact] = []
     for e in problem.goal_eqs:
