@@ -15,6 +15,7 @@ from typing import Protocol
 from common.mathutil import bearing, dist2, wrap_angle
 from common.messages import EndState, Layer, MissionState, NavEstimate, ObstacleReport
 from common.scenario import Scenario
+from services.frigg_autonomy.commands import Command
 
 DELIBERATIVE_SPEED = 0.3  # m/s, thesis 8.4
 ARRIVAL_TOLERANCE = 1.0  # m, Transit (thesis 5.2.1)
@@ -32,22 +33,6 @@ class Inputs:
     obstacle: ObstacleReport | None
     nav_fresh: bool
     feed_fresh: bool
-
-
-@dataclass(frozen=True)
-class Command:
-    """A setpoint in the sense of thesis table 5.1, before it is stamped with a step."""
-
-    action: str
-    north: float
-    east: float
-    depth: float
-    heading: float
-    surge: float = 0.0
-    sway: float = 0.0
-    heave: float = 0.0
-    layer: Layer = "deliberative"
-    behaviour: str = ""
 
 
 class Action(Protocol):
