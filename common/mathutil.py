@@ -46,11 +46,6 @@ def point_segment_distance(pn: float, pe: float, an: float, ae: float, bn: float
     return math.hypot(pn - (an + t * dn), pe - (ae + t * de))
 
 
-def dist3(n0: float, e0: float, d0: float, n1: float, e1: float, d1: float) -> float:
-    """Distance in 3-D (thesis eq. 5.2's S between vehicle and obstacle)."""
-    return math.sqrt((n1 - n0) ** 2 + (e1 - e0) ** 2 + (d1 - d0) ** 2)
-
-
 def point_segment_distance3(
     p: tuple[float, float, float], a: tuple[float, float, float], b: tuple[float, float, float]
 ) -> float:
