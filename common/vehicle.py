@@ -72,6 +72,37 @@ class Battery(BaseModel):
     charge_power_w: float = Field(1000.0, gt=0.0, description="power delivered by the dock while docked")
 
 
+class ControlParams(BaseModel):
+    """Njord's tuning per vehicle (optional; Verdandi ignores it). 4-vectors are in the order north,
+    east, depth, heading for the reference model and surge, sway, heave, yaw for the PID."""
+
+    model_config = ConfigDict(extra="forbid")
+    reference_omega: list[float] = Field(
+        default_factory=lambda: [0.25, 0.25, 0.3, 0.4], min_length=4, max_length=4, description="rad/s"
+    )
+    reference_zeta: list[float] = Field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0], min_length=4, max_length=4)
+    max_yaw_rate_deg_s: float = Field(8.0, gt=0.0, description="yaw-rate limit of the heading reference")
+    max_accel_mps2: float = Field(0.05, gt=0.0, description="acceleration limit of the position references")
+    pid_omega: list[float] = Field(
+        default_factory=lambda: [0.35, 0.35, 0.4, 0.5], min_length=4, max_length=4, description="rad/s"
+    )
+    pid_zeta: float = Field(1.0, gt=0.0)
+    ki_ratio: float = Field(0.1, ge=0.0, description="Ki = Kp * omega * ki_ratio")
+    integral_authority: float = Field(0.3, ge=0.0, le=1.0, description="share of each DOF's force the integral may use")
+    allocation_weights: list[float] | None = Field(None, description="thrust cost per thruster (default all 1)")
+    turn_first: bool = Field(False, description="turn to the course before moving off (thesis 8.3)")
+    turn_first_tol_deg: float = Field(10.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _positive(self) -> ControlParams:
+        for f in ("reference_omega", "reference_zeta", "pid_omega"):
+            if min(getattr(self, f)) <= 0:
+                raise ValueError(f"{f} must be positive")
+        if self.allocation_weights is not None and min(self.allocation_weights) <= 0:
+            raise ValueError("allocation_weights must be positive")
+        return self
+
+
 class VehicleParams(BaseModel):
     """Fossen-model parameters (diagonal matrices), 6-DOF order surge, sway, heave, roll, pitch, yaw."""
 
@@ -88,6 +119,14 @@ class VehicleParams(BaseModel):
     cob_m: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
     thrusters: Thrusters
     battery: Battery = Field(default_factory=Battery)
+    control: ControlParams = Field(default_factory=ControlParams)
+
+    @model_validator(mode="after")
+    def _control_shapes(self) -> VehicleParams:
+        w = self.control.allocation_weights
+        if w is not None and len(w) != self.thrusters.count:
+            raise ValueError(f"control.allocation_weights must have {self.thrusters.count} entries, one per thruster")
+        return self
 
     def mass4(self) -> tuple[float, float, float, float]:
         """Total (rigid-body plus added) mass in surge, sway, heave and yaw."""

@@ -39,3 +39,8 @@ battery:
   capacity_wh: 266.0  # 18 Ah at 14.8 V
   hotel_load_w: 20.0
   charge_power_w: 200.0
+# Njord's tuning (common/vehicle.py ControlParams): stiffer than Minerva's because the vehicle is light
+# (about 20-32 kg with added mass). Pitch is not controlled (four DOF) and this vehicle pitches
+# noticeably in transit, so depth holding is looser than on Minerva.
+control:
+  pid_omega: [0.6, 0.6, 1.0, 1.0]

@@ -58,3 +58,20 @@ battery:
   capacity_wh: 3000.0
   hotel_load_w: 250.0
   charge_power_w: 1500.0
+# Njord's tuning (common/vehicle.py ControlParams). Reference model: third-order low-pass per DOF
+# (north, east, depth, heading), speed-limited by the setpoint (0.3 m/s deliberative, 0.1 reactive).
+# PID by pole placement on the total mass (surge, sway, heave, yaw): Kp = M w^2, Kd = 2 z w M,
+# Ki = Kp w ki_ratio. Chosen by bench/tracking.py and the closed-loop tests, not taken from the thesis.
+control:
+  reference_omega: [0.25, 0.25, 0.3, 0.4]
+  reference_zeta: [1.0, 1.0, 1.0, 1.0]
+  max_yaw_rate_deg_s: 8.0
+  max_accel_mps2: 0.05
+  pid_omega: [0.35, 0.35, 0.4, 0.5]
+  pid_zeta: 1.0
+  ki_ratio: 0.1
+  integral_authority: 0.3
+  # Turn to the course before moving off (thesis 8.3): off by default so Frigg's setpoints are followed
+  # as given; bench/tracking.py measures both (python -m services.njord_control --turn-first on).
+  turn_first: false
+  turn_first_tol_deg: 10.0

@@ -1,0 +1,170 @@
+"""Thrust allocation: generalized force (surge, sway, heave, yaw) -> thrust per thruster -> rpm.
+
+Weighted pseudo-inverse f = W^-1 T^T (T W^-1 T^T)^-1 tau (Fossen), then the inverse of the vehicle
+file's thruster model T = k K_T(J)/K_T(0) |n| n, including the thrust loss with advance ratio J that a
+bollard-only inverse ignores (about 29 % at 0.3 m/s on Minerva's forward pair). When the demand exceeds
+what the thrusters give, heave and yaw are served first and surge/sway are scaled down together, so a
+big transit demand never costs depth or heading.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.vehicle import VehicleParams
+
+#: |J| beyond this is clamped (as the plant does: the K_T fits hold for moderate advance ratios only).
+J_MAX = 1.0
+#: The inverse model never assumes less than this share of bollard thrust (a near-zero K_T would
+#: otherwise ask for infinite rpm; the saturation then decides).
+SHAPE_FLOOR = 0.2
+SHAPE_CEIL = 2.0
+
+
+def _poly(c: tuple[float, ...], x: float) -> float:
+    y = 0.0
+    for a in reversed(c):
+        y = y * x + a
+    return y
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """One allocation's result: rpm per thruster, the force they are expected to give, and saturation."""
+
+    rpm: list[float]
+    tau: tuple[float, float, float, float]
+    saturated: bool
+    thruster_saturated: list[bool]
+    scale_heave_yaw: float = 1.0
+    scale_surge_sway: float = 1.0
+
+
+@dataclass
+class WeightedPinvAllocator:
+    """Weighted pseudo-inverse with the K_T(J) thrust model inverted and prioritised saturation."""
+
+    t4: np.ndarray  # 4 x n: surge, sway, heave, yaw rows
+    k_fwd: np.ndarray
+    k_rev: np.ndarray
+    max_rpm: np.ndarray
+    diameter: np.ndarray
+    axis: np.ndarray  # n x 3: each thruster's axis in the body frame (for the advance ratio)
+    kt_fwd: tuple[float, ...] = (1.0,)
+    kt_rev: tuple[float, ...] = (1.0,)
+    weights: np.ndarray | None = None
+    iterations: int = 4
+    p: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        n = self.t4.shape[1]
+        w_inv = np.diag(1.0 / (self.weights if self.weights is not None else np.ones(n)))
+        self.p = w_inv @ self.t4.T @ np.linalg.inv(self.t4 @ w_inv @ self.t4.T)
+
+    @classmethod
+    def for_vehicle(cls, v: VehicleParams) -> WeightedPinvAllocator:
+        t = v.thrusters
+        cfg = np.array(t.configuration, dtype=float)
+        w = v.control.allocation_weights
+        return cls(
+            t4=np.array(t.config4(), dtype=float),
+            k_fwd=np.array(t.k_forward, dtype=float),
+            k_rev=np.array(t.k_reverse, dtype=float),
+            max_rpm=np.array(t.max_rpm, dtype=float),
+            diameter=np.array(t.diameter_m, dtype=float),
+            axis=cfg[0:3, :].T.copy(),
+            kt_fwd=tuple(c / t.kt_forward[0] for c in t.kt_forward),
+            kt_rev=tuple(c / t.kt_reverse[0] for c in t.kt_reverse),
+            weights=np.array(w, dtype=float) if w is not None else None,
+        )
+
+    @property
+    def n(self) -> int:
+        return int(self.t4.shape[1])
+
+    def max_force(self) -> np.ndarray:
+        """Largest generalized force per DOF with every thruster pushing the helpful way at bollard."""
+        fmax = np.minimum(self.k_fwd, self.k_rev) * (self.max_rpm / 60.0) ** 2
+        return np.abs(self.t4) @ fmax
+
+    def _shape(self, forward: bool, j: float) -> float:
+        j = max(-J_MAX, min(J_MAX, j))
+        return max(SHAPE_FLOOR, min(SHAPE_CEIL, _poly(self.kt_fwd if forward else self.kt_rev, j)))
+
+    def thrust_limits(self, va: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Most reverse and most forward thrust per thruster at full rpm, water coming in at ``va``."""
+        lo, hi = np.empty(self.n), np.empty(self.n)
+        for i in range(self.n):
+            nmax = self.max_rpm[i] / 60.0
+            hi[i] = self.k_fwd[i] * self._shape(True, va[i] / (nmax * self.diameter[i])) * nmax * nmax
+            lo[i] = -self.k_rev[i] * self._shape(False, va[i] / (-nmax * self.diameter[i])) * nmax * nmax
+        return lo, hi
+
+    def rpm_for(self, f: float, i: int, va: float) -> float:
+        """Shaft speed that gives thrust ``f`` on thruster ``i`` with inflow ``va`` (fixed-point on J)."""
+        if f == 0.0:
+            return 0.0
+        forward = f > 0.0
+        k = self.k_fwd[i] if forward else self.k_rev[i]
+        sgn = 1.0 if forward else -1.0
+        n = sgn * math.sqrt(abs(f) / k)
+        for _ in range(self.iterations):
+            sh = self._shape(forward, va / (n * self.diameter[i]))
+            n = sgn * math.sqrt(abs(f) / (k * sh))
+        return 60.0 * n
+
+    def allocate(
+        self, tau: tuple[float, float, float, float] | list[float], nu_r: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> Allocation:
+        """``tau`` in surge, sway, heave, yaw; ``nu_r`` the body velocity through the water (u, v, w)."""
+        t = np.asarray(tau, dtype=float)
+        if t.shape != (4,) or not np.all(np.isfinite(t)):
+            raise ValueError(f"tau must be 4 finite numbers (surge, sway, heave, yaw), got {tau!r}")
+        va = self.axis @ np.asarray(nu_r, dtype=float)
+        lo, hi = self.thrust_limits(va)
+        f_p = self.p @ np.array([0.0, 0.0, t[2], t[3]])
+        f_s = self.p @ np.array([t[0], t[1], 0.0, 0.0])
+        s_p = _largest_scale(np.zeros(self.n), f_p, lo, hi)
+        base = s_p * f_p
+        s_s = _largest_scale(base, f_s, lo, hi)
+        f = np.clip(base + s_s * f_s, lo, hi)
+        rpm = [
+            max(-self.max_rpm[i], min(self.max_rpm[i], self.rpm_for(float(f[i]), i, float(va[i]))))
+            for i in range(self.n)
+        ]
+        saturated = s_p < 1.0 - 1e-9 or s_s < 1.0 - 1e-9
+        at_limit = [
+            bool(saturated and (f[i] >= hi[i] * (1 - 1e-6) or f[i] <= lo[i] * (1 - 1e-6))) for i in range(self.n)
+        ]
+        got = self.t4 @ f
+        return Allocation(
+            rpm, (float(got[0]), float(got[1]), float(got[2]), float(got[3])), saturated, at_limit, s_p, s_s
+        )
+
+
+def _largest_scale(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """Largest s in [0, 1] with lo <= a + s b <= hi for every element (a itself within the bounds)."""
+    s = 1.0
+    for ai, bi, low, high in zip(a, b, lo, hi, strict=True):
+        if bi > 1e-12:
+            s = min(s, (high - ai) / bi)
+        elif bi < -1e-12:
+            s = min(s, (low - ai) / bi)
+    return max(0.0, s)
+
+
+#: Allocation methods by name: a vehicle or a test picks one; add a QP here when one is needed.
+ALLOCATORS: dict[str, Callable[[VehicleParams], WeightedPinvAllocator]] = {
+    "weighted_pinv": WeightedPinvAllocator.for_vehicle,
+}
+
+
+def make_allocator(v: VehicleParams, name: str = "weighted_pinv") -> WeightedPinvAllocator:
+    try:
+        return ALLOCATORS[name](v)
+    except KeyError:
+        raise ValueError(f"unknown allocator {name!r}; known: {', '.join(sorted(ALLOCATORS))}") from None

@@ -1,0 +1,300 @@
+"""Navigation observer: an extended Kalman filter over the four controlled DOF plus a slowly varying
+bias, from Verdandi's raw, noisy, multi-rate sensors.
+
+State x = [north, east, depth, psi, u, v, w, r, c_n, c_e, b_z, b_psi]: pose, body velocities, the
+horizontal water current (NED, m/s, it enters through the damping of the velocity relative to the
+water) and force biases in heave (buoyancy mismatch, N) and yaw (N m). The prediction uses the
+thrust Njord commanded, so the filter dead-reckons on its model and the DVL through USBL gaps.
+Samples that are NaN, out of range or far outside the innovation gate are rejected and counted per
+sensor; a sensor repeating its last sample (same ``t_s``) is not used twice.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.mathutil import wrap_angle
+from common.messages import Measurement, Sensors
+from common.scenario import SensorNoise
+from common.vehicle import VehicleParams
+
+N_STATE = 12
+IN, IE, ID, IPSI, IU, IV, IW, IR, ICN, ICE, IBZ, IBPSI = range(N_STATE)
+
+#: Sensors field -> (sensor name, state index, plausible range).
+FIELDS: dict[str, tuple[str, int, float, float]] = {
+    "north": ("usbl", IN, -1e8, 1e8),
+    "east": ("usbl", IE, -1e8, 1e8),
+    "depth": ("depth", ID, -5.0, 12000.0),
+    "heading": ("compass", IPSI, -10.0, 10.0),
+    "yaw_rate": ("gyro", IR, -5.0, 5.0),
+    "surge": ("dvl", IU, -10.0, 10.0),
+    "sway": ("dvl", IV, -10.0, 10.0),
+}
+SENSORS = ("usbl", "depth", "compass", "gyro", "dvl", "altitude")
+#: Inputs the quality figure counts (altitude is not needed to control).
+CORE = ("north", "east", "depth", "heading", "yaw_rate", "surge", "sway")
+
+
+@dataclass
+class NavState:
+    """The estimate Njord publishes (NavEstimate) and controls on."""
+
+    north: float
+    east: float
+    depth: float
+    psi: float
+    u: float = 0.0
+    v: float = 0.0
+    w: float = 0.0
+    r: float = 0.0
+    current_n: float = 0.0
+    current_e: float = 0.0
+    altitude: float | None = None
+    quality: float = 1.0
+    rejected: int = 0
+    pos_std_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class ObserverNoise:
+    """Measurement standard deviations (from the scenario's sensor settings) and process noise."""
+
+    position_m: float = 0.05
+    usbl_per_m: float = 0.002
+    depth_m: float = 0.02
+    heading_rad: float = math.radians(0.2)
+    yaw_rate_rad_s: float = math.radians(0.05)
+    velocity_mps: float = 0.005
+    # process noise spectral densities (variance per second)
+    q_pos: float = 1e-5
+    q_psi: float = 1e-6
+    q_vel: float = 4e-4
+    q_yaw_rate: float = 1e-4
+    q_current: float = 1e-5
+    q_bias_z: float = 1.0
+    q_bias_psi: float = 0.1
+
+    @classmethod
+    def from_sensor_noise(cls, nz: SensorNoise) -> ObserverNoise:
+        """Trust each sensor as much as it is configured to deserve (a zero std gets a small floor)."""
+        return cls(
+            position_m=max(nz.position_m, 0.01),
+            usbl_per_m=nz.usbl_per_m,
+            depth_m=max(nz.depth_m, 0.005),
+            heading_rad=math.radians(max(nz.heading_deg, 0.05)),
+            yaw_rate_rad_s=math.radians(max(nz.yaw_rate_deg_s, 0.01)),
+            velocity_mps=max(nz.velocity_mps, 0.001),
+        )
+
+
+def _good(m: Measurement, lo: float, hi: float) -> bool:
+    return math.isfinite(m.value) and lo <= m.value <= hi
+
+
+@dataclass
+class EkfObserver:
+    """Extended Kalman filter; call :meth:`update` once per control step with the force commanded
+    over the previous step."""
+
+    vehicle: VehicleParams
+    net_buoyancy_n: float
+    noise: ObserverNoise = field(default_factory=ObserverNoise)
+    vessel: tuple[float, float] | None = None  # surface vessel (USBL) north, east; None: noise floor only
+    gate_sigma: float = 6.0  # an innovation beyond this many standard deviations is rejected ...
+    max_gated: int = 5  # ... unless this many in a row were: then the filter re-synchronises on it
+    max_age_s: float = 3.0  # a sample older than this counts as missing in the quality figure
+    x: np.ndarray | None = None
+    p: np.ndarray | None = None
+    rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SENSORS, 0))
+    last_t: dict[str, float] = field(default_factory=dict)
+    gated_run: dict[str, int] = field(default_factory=dict)
+    altitude: float | None = None
+
+    def __post_init__(self) -> None:
+        self.m4 = np.array(self.vehicle.mass4(), dtype=float)
+        dl, dq = self.vehicle.damping4()
+        self.dl, self.dq = np.array(dl, dtype=float), np.array(dq, dtype=float)
+        nz = self.noise
+        pose = (nz.q_pos, nz.q_pos, nz.q_pos, nz.q_psi)
+        vel = (nz.q_vel, nz.q_vel, nz.q_vel, nz.q_yaw_rate)
+        self.q = np.array([*pose, *vel, nz.q_current, nz.q_current, nz.q_bias_z, nz.q_bias_psi])
+
+    @property
+    def total_rejected(self) -> int:
+        return sum(self.rejected.values())
+
+    # ------------------------------------------------------------------ model
+
+    def _usbl_std(self, x: np.ndarray) -> float:
+        nz = self.noise
+        if self.vessel is None:
+            return nz.position_m
+        rng = math.sqrt((x[IN] - self.vessel[0]) ** 2 + (x[IE] - self.vessel[1]) ** 2 + x[ID] ** 2)
+        return math.sqrt(nz.position_m**2 + (nz.usbl_per_m * rng) ** 2)
+
+    def _start(self, s: Sensors) -> np.ndarray:
+        x = np.zeros(N_STATE)
+        x[IN], x[IE], x[ID], x[IPSI] = s.north.value, s.east.value, s.depth.value, s.heading.value
+        for f, i in (("surge", IU), ("sway", IV), ("yaw_rate", IR)):
+            m = getattr(s, f)
+            if m.valid and _good(m, FIELDS[f][2], FIELDS[f][3]):
+                x[i] = m.value
+        nz = self.noise
+        sd = self._usbl_std(x)
+        pose = (sd**2, sd**2, nz.depth_m**2, nz.heading_rad**2)
+        self.p = np.diag([*pose, 0.05**2, 0.05**2, 0.05**2, 0.02**2, 0.2**2, 0.2**2, 20.0**2, 5.0**2])
+        return x
+
+    def _predict(self, tau: tuple[float, float, float, float], dt: float) -> None:
+        x, p = self.x, self.p
+        assert x is not None and p is not None
+        c, s = math.cos(x[IPSI]), math.sin(x[IPSI])
+        u, v, w, r, cn, ce = x[IU], x[IV], x[IW], x[IR], x[ICN], x[ICE]
+        ur = u - (c * cn + s * ce)
+        vr = v - (-s * cn + c * ce)
+        m, dl, dq = self.m4, self.dl, self.dq
+        du = (tau[0] - (dl[0] + dq[0] * abs(ur)) * ur) / m[0]
+        dv = (tau[1] - (dl[1] + dq[1] * abs(vr)) * vr) / m[1]
+        dw = (tau[2] - (dl[2] + dq[2] * abs(w)) * w - self.net_buoyancy_n + x[IBZ]) / m[2]
+        dr = (tau[3] - (dl[3] + dq[3] * abs(r)) * r + x[IBPSI]) / m[3]
+        # Jacobian of the continuous model
+        a = np.zeros((N_STATE, N_STATE))
+        a[IN, IPSI], a[IN, IU], a[IN, IV] = -s * u - c * v, c, -s
+        a[IE, IPSI], a[IE, IU], a[IE, IV] = c * u - s * v, s, c
+        a[ID, IW] = 1.0
+        a[IPSI, IR] = 1.0
+        gu = -(dl[0] + 2.0 * dq[0] * abs(ur)) / m[0]  # d(du)/d(ur)
+        gv = -(dl[1] + 2.0 * dq[1] * abs(vr)) / m[1]
+        a[IU, IU] = gu
+        a[IU, IPSI] = gu * (s * cn - c * ce)
+        a[IU, ICN], a[IU, ICE] = gu * -c, gu * -s
+        a[IV, IV] = gv
+        a[IV, IPSI] = gv * (c * cn + s * ce)
+        a[IV, ICN], a[IV, ICE] = gv * s, gv * -c
+        a[IW, IW] = -(dl[2] + 2.0 * dq[2] * abs(w)) / m[2]
+        a[IW, IBZ] = 1.0 / m[2]
+        a[IR, IR] = -(dl[3] + 2.0 * dq[3] * abs(r)) / m[3]
+        a[IR, IBPSI] = 1.0 / m[3]
+        f = np.eye(N_STATE) + a * dt
+        x[IN] += (c * u - s * v) * dt
+        x[IE] += (s * u + c * v) * dt
+        x[ID] += w * dt
+        x[IPSI] = wrap_angle(x[IPSI] + r * dt)
+        x[IU] += du * dt
+        x[IV] += dv * dt
+        x[IW] += dw * dt
+        x[IR] += dr * dt
+        p[:] = f @ p @ f.T
+        p[np.diag_indices(N_STATE)] += self.q * dt
+
+    def _correct(self, i: int, innovation: float, std: float, name: str) -> bool:
+        """Scalar update of state ``i`` from field ``name``; False (nothing changed) if the innovation
+        fails the gate."""
+        x, p = self.x, self.p
+        assert x is not None and p is not None
+        s = p[i, i] + std * std
+        if innovation * innovation > self.gate_sigma**2 * s:
+            run = self.gated_run.get(name, 0) + 1
+            self.gated_run[name] = run
+            if run <= self.max_gated:
+                return False
+            p[i, i] += innovation * innovation  # many in a row: the estimate is off, not the sensor
+            s = p[i, i] + std * std
+        self.gated_run[name] = 0
+        k = p[:, i] / s
+        x += k * innovation
+        p -= np.outer(k, p[i, :])
+        x[IPSI] = wrap_angle(x[IPSI])
+        return True
+
+    # ------------------------------------------------------------------ step
+
+    def update(
+        self, sens: Sensors, dt: float, tau: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    ) -> NavState | None:
+        """Fold one step's sensors into the estimate; None until position, depth and heading arrived."""
+        fresh: dict[str, bool] = {}
+        for f in (*FIELDS, "altitude"):
+            m = getattr(sens, f)
+            fresh[f] = m.t_s > self.last_t.get(f, -math.inf)
+            if fresh[f]:
+                self.last_t[f] = m.t_s
+        good = {f: getattr(sens, f).valid and _good(getattr(sens, f), lo, hi) for f, (_, _, lo, hi) in FIELDS.items()}
+        good["altitude"] = sens.altitude.valid and _good(sens.altitude, 0.0, 12000.0)
+        bad_sensors = set()
+        for f in (*FIELDS, "altitude"):
+            m = getattr(sens, f)
+            # a flag the sensor raised itself (no bottom lock) is not a rejection; garbage is
+            if fresh[f] and m.valid and not good[f]:
+                bad_sensors.add(FIELDS[f][0] if f in FIELDS else "altitude")
+        if self.x is None:
+            if not all(good[f] for f in ("north", "east", "depth", "heading")):
+                for b in bad_sensors:
+                    self.rejected[b] += 1
+                return None
+            self.x = self._start(sens)
+        else:
+            self._predict(tau, dt)
+            nz = self.noise
+            stds = {
+                "north": self._usbl_std(self.x),
+                "east": self._usbl_std(self.x),
+                "depth": nz.depth_m,
+                "heading": nz.heading_rad,
+                "yaw_rate": nz.yaw_rate_rad_s,
+                "surge": nz.velocity_mps,
+                "sway": nz.velocity_mps,
+            }
+            for f, (sensor, i, _, _) in FIELDS.items():
+                if not (fresh[f] and good[f]):
+                    continue
+                y = getattr(sens, f).value - self.x[i]
+                if i == IPSI:
+                    y = wrap_angle(y)
+                if not self._correct(i, y, stds[f], f):
+                    bad_sensors.add(sensor)
+        for b in bad_sensors:
+            self.rejected[b] += 1
+        if fresh["altitude"] or not good["altitude"]:
+            self.altitude = sens.altitude.value if good["altitude"] else None
+        return self.nav(sens.t_s, good)
+
+    def nav(self, t: float, good: dict[str, bool]) -> NavState:
+        x, p = self.x, self.p
+        assert x is not None and p is not None
+        fresh = sum(good[c] and t - self.last_t.get(c, -math.inf) <= self.max_age_s for c in CORE) / len(CORE)
+        return NavState(
+            north=float(x[IN]),
+            east=float(x[IE]),
+            depth=float(x[ID]),
+            psi=float(x[IPSI]),
+            u=float(x[IU]),
+            v=float(x[IV]),
+            w=float(x[IW]),
+            r=float(x[IR]),
+            current_n=float(x[ICN]),
+            current_e=float(x[ICE]),
+            altitude=self.altitude,
+            quality=fresh,
+            rejected=self.total_rejected,
+            pos_std_m=math.sqrt(max(0.0, p[IN, IN] + p[IE, IE])),
+        )
+
+
+#: Observers by name (a scenario-free factory: vehicle, net buoyancy, noise, vessel).
+OBSERVERS: dict[str, Callable[..., EkfObserver]] = {"ekf": EkfObserver}
+
+
+def make_observer(
+    name: str, vehicle: VehicleParams, net_buoyancy_n: float, noise: ObserverNoise, vessel: tuple[float, float] | None
+) -> EkfObserver:
+    try:
+        factory = OBSERVERS[name]
+    except KeyError:
+        raise ValueError(f"unknown observer {name!r}; known: {', '.join(sorted(OBSERVERS))}") from None
+    return factory(vehicle, net_buoyancy_n, noise, vessel)
