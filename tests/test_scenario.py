@@ -79,9 +79,22 @@ def test_not_a_mapping():
         parse_scenario("- 1\n- 2\n", "x.yaml")
 
 
-def test_operations_not_yet_supported_are_rejected_clearly():
-    with pytest.raises(ScenarioError, match=r"mission\.operations: Value error, local operations"):
+def test_operations_are_validated_with_the_field_named():
+    with pytest.raises(ScenarioError, match=r"mission\.operations\.0\.mapping\.mapping\.waypoints: Field required"):
         parse_scenario(GOOD.replace("operations: []", "operations: [{mapping: {}}]"), "x")
+    sc = parse_scenario(
+        GOOD.replace(
+            "operations: []",
+            "operations: [{mapping: {waypoints: [[1, 2, 3]]}}, {sampling: {center: [4, 5, 6], radius: 2}}]",
+        ),
+        "x",
+    )
+    assert sc.mission.operations[0].mapping.waypoints == [(1.0, 2.0, 3.0)]
+    assert sc.mission.operations[1].sampling.radius == 2.0
+    assert sc.mission.supervision == "run_lookahead" and sc.mission.local_method == "ffs"
+    deep = GOOD.replace("operations: []", "operations: [{sampling: {center: [4, 5, 900], radius: 2}}]")
+    with pytest.raises(ScenarioError, match=r"operations\.0\.sampling\.center: depth 900.0 is not in the water"):
+        parse_scenario(deep, "x")
 
 
 def test_duplicate_obstacle_ids():

@@ -1,22 +1,34 @@
 """Frigg service: mission supervision. Each step it reads Njord's navigation estimate and the obstacle
-feed of the previous step and publishes the setpoint in force, the mission status and its events."""
+feed of the previous step, and Verdandi's tether, battery and detections of this step, and publishes the
+setpoint in force, the mission status and its events. Operators change goals through the queryable
+rov/<vehicle>/frigg/goal (one JSON request, see supervisor.parse_goal_request)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import threading
+from collections import defaultdict
+from typing import Any
 
 from common.lockstep import Inbox
 from common.messages import (
     FRIGG,
+    FRIGG_GOAL_KEY,
     NJORD,
+    NJORD_MODE_KEY,
     VSLAM,
     Ack,
+    BatteryState,
     Clock,
+    FriggGoalReply,
     MissionStatus,
     NavEstimate,
     ObstacleReport,
     Setpoint,
+    TargetDetection,
+    TetherTension,
 )
 from common.session import (
     StartError,
@@ -27,7 +39,9 @@ from common.session import (
     start_node,
     step_loop,
 )
-from services.frigg_autonomy.mission import Inputs, Mission, PlanningFailed, global_plan
+from services.frigg_autonomy.mission import Inputs
+from services.frigg_autonomy.reactive import ReactiveLayer, control_execution
+from services.frigg_autonomy.supervisor import Frigg, GoalRequest, Supervisor, apply_goal_request, parse_goal_request
 
 REALTIME_FRESH_S = 1.0
 
@@ -47,87 +61,131 @@ def main(argv: list[str] | None = None) -> int:
     except StartError as exc:
         log.error("%s", exc)
         return exc.code
-    try:
-        gp = global_plan(scenario)
-        mission = Mission(gp.actions)
-        log.info("plan (%s, %d expanded): %s", gp.method, gp.expanded, " ".join(gp.steps))
-    except PlanningFailed as exc:  # no plan: the vehicle keeps station and the mission ends failed
-        gp = None
-        mission = Mission([], state="failed", end_state="failed", reason=str(exc))
-        log.error("%s", exc)
+    sup = Supervisor(scenario, lockstep=True)
+    frigg = Frigg(sup, ReactiveLayer(), control_execution)
 
     inbox = Inbox()
+    lock = threading.Lock()
+    detections: dict[int, list[TargetDetection]] = defaultdict(list)
+    goal_requests: list[GoalRequest] = []
+
+    def on_detection(m: TargetDetection) -> None:
+        with lock:
+            detections[m.step].append(m)
+        inbox.put("detection", m.step, m)
+
     node.subscribe(Clock, lambda m: inbox.put("clock", m.step, m))
     node.subscribe(NavEstimate, lambda m: inbox.put("nav", m.step, m))
     node.subscribe(ObstacleReport, lambda m: inbox.put("obstacle", m.step, m))
+    node.subscribe(TetherTension, lambda m: inbox.put("tether", m.step, m))
+    node.subscribe(BatteryState, lambda m: inbox.put("battery", m.step, m))
+    node.subscribe(TargetDetection, on_detection)
     node.subscribe(Ack, lambda m: inbox.put(f"ack/{m.service}", m.step, m), service=NJORD)
     node.subscribe(Ack, lambda m: inbox.put(f"ack/{m.service}", m.step, m), service=VSLAM)
     pub_sp = node.publisher(Setpoint)
     pub_status = node.publisher(MissionStatus)
     pub_ack = node.publisher(Ack, service=FRIGG)
 
-    def newest(name: str, k: int, lockstep: bool) -> tuple[object | None, bool]:
+    def on_goal(q: Any) -> None:
+        """Operator goal changes: validated now, applied at the next step boundary (deterministic)."""
+        try:
+            raw = q.payload.to_bytes() if q.payload is not None else b""
+            try:
+                req = parse_goal_request(json.loads(raw or b"null"))
+                with lock:
+                    goal_requests.append(req)
+                reply = FriggGoalReply(accepted=True, request=req.kind, message="queued for the next step")
+            except ValueError as exc:  # json.JSONDecodeError is a ValueError
+                reply = FriggGoalReply(accepted=False, message=str(exc))
+            (log.info if reply.accepted else log.warning)("goal query: %s", reply.message)
+            q.reply(q.key_expr, reply.model_dump_json().encode())
+        except Exception:
+            log.exception("goal query failed")
+
+    node._decl.append(node.session.declare_queryable(FRIGG_GOAL_KEY.format(vehicle=node.vehicle), on_goal))
+
+    def ask_njord_manual() -> None:
+        """Nice to have: ask Njord to switch to manual control; tolerate it missing."""
+
+        def run() -> None:
+            try:
+                key = NJORD_MODE_KEY.format(vehicle=node.vehicle)
+                for reply in node.session.get(key, payload=json.dumps({"mode": "manual"}).encode(), timeout=2.0):
+                    if reply.ok is not None:
+                        log.info("njord mode reply: %s", reply.ok.payload.to_bytes().decode(errors="replace"))
+            except Exception as exc:
+                log.warning("could not ask Njord for manual mode: %s", exc)
+
+        threading.Thread(target=run, daemon=True).start()
+
+    def newest(name: str, k: int, lockstep: bool, offset: int = -1) -> tuple[Any | None, bool]:
         if lockstep:
-            m = inbox.get(name, k - 1)
+            m = inbox.get(name, k + offset)
             return m, m is not None
         got = inbox.latest(name)
         if got is None:
             return None, False
         return got[1], (k - got[0]) * scenario.sim.step_s <= REALTIME_FRESH_S
 
+    manual_asked = [False]
+
     def handle(k: int, clock: Clock) -> None:
         nav, nav_fresh = newest("nav", k, clock.lockstep)
         obs, feed_fresh = newest("obstacle", k, clock.lockstep)
+        battery, _ = newest("battery", k, clock.lockstep, 0)
+        tether, _ = newest("tether", k, clock.lockstep, 0)
         if clock.lockstep and k > 0 and nav is None:
             log.warning("step %d: no navigation estimate for step %d", k, k - 1)
-        x = Inputs(t=clock.t_s, nav=nav, obstacle=obs, nav_fresh=nav_fresh, feed_fresh=feed_fresh)  # type: ignore[arg-type]
-        cmd, events = mission.step(x)
-        if not plan_reported[0]:  # the first plan goes on the record with the planner's statistics
-            plan_reported[0] = True
-            if gp is not None:
-                node.event(
-                    "plan",
-                    " ".join(gp.steps),
-                    t_s=clock.t_s,
-                    step=k,
-                    reason="initial",
-                    method=gp.method,
-                    expanded=gp.expanded,
-                    generated=gp.generated,
-                    length=len(gp.steps),
-                )
-            else:
-                node.event("plan_failed", mission.reason, t_s=clock.t_s, step=k)
+        with lock:
+            dets = detections.pop(k, []) if clock.lockstep else [d for s in sorted(detections) for d in detections[s]]
+            if not clock.lockstep:
+                detections.clear()
+            for s in [s for s in detections if s < k - 10]:
+                del detections[s]
+            reqs, goal_requests[:] = list(goal_requests), []
+        for req in reqs:
+            try:
+                msg = apply_goal_request(sup, req)
+                node.event("goal_request", msg, t_s=clock.t_s, step=k, request=req.kind)
+            except ValueError as exc:
+                node.event("goal_request_rejected", str(exc), t_s=clock.t_s, step=k, request=req.kind)
+        x = Inputs(clock.t_s, nav, obs, nav_fresh, feed_fresh, battery)
+        cmd, events = frigg.step(x, dets, bool(tether.alarm) if tether is not None else False)
         published = ["status"]
         if cmd is not None:
             pub_sp(Setpoint(step=k, t_s=clock.t_s, **cmd.__dict__))
             published.append("setpoint")
         for ev in events:
-            log.info("t=%.1f s %s %s", ev.t, ev.kind, ev.action)
-            node.event(ev.kind, ev.message, t_s=ev.t, step=k, action=ev.action, layer=ev.layer)
-        pos = (nav.north, nav.east, nav.depth) if nav is not None else (0.0, 0.0, 0.0)  # type: ignore[union-attr]
+            log.info("t=%.1f s %s %s %s", ev.t, ev.kind, ev.data.get("action", ev.data.get("name", "")), ev.message)
+            data = {key: v for key, v in ev.data.items() if isinstance(v, int | float | str | bool) or v is None}
+            node.event(ev.kind, ev.message, t_s=ev.t, step=k, **data)
+        if sup.state == "manual_control" and not manual_asked[0]:
+            manual_asked[0] = True
+            ask_njord_manual()
+        pos = (nav.north, nav.east, nav.depth) if nav is not None else (0.0, 0.0, 0.0)
         pub_status(
             MissionStatus(
                 step=k,
                 t_s=clock.t_s,
-                state=mission.state,
-                action=mission.action,
+                state=sup.state,  # type: ignore[arg-type]
+                action=cmd.action if cmd is not None and cmd.layer == "reactive" else sup.action_name,
                 layer=cmd.layer if cmd else "none",
-                plan=mission.plan_names,
-                plan_index=mission.index,
+                plan=sup.plan_names,
+                plan_index=sup.plan_index,
                 north=pos[0],
                 east=pos[1],
                 depth=pos[2],
-                end_state=mission.end_state,
-                reason=mission.reason,
+                end_state=sup.end_state,  # type: ignore[arg-type]
+                reason=sup.reason,
+                behaviour=cmd.behaviour if cmd is not None else "",
+                replans=sup.replans,
             )
         )
         pub_ack(Ack(service=FRIGG, step=k, published=published, decode_errors=node.total_decode_errors))
 
     node.declare_alive()
-    plan_reported = [False]
     needs = {"clock": 0, f"ack/{NJORD}": -1, f"ack/{VSLAM}": -1}
-    companions = {f"ack/{NJORD}": ("nav",), f"ack/{VSLAM}": ("obstacle",)}
+    companions = {"clock": ("tether", "battery", "detection"), f"ack/{NJORD}": ("nav",), f"ack/{VSLAM}": ("obstacle",)}
     return run_service(node, lambda: step_loop(node, inbox, needs, handle, companions))
 
 

@@ -1,19 +1,26 @@
-"""Frigg's deliberative execution of the global-navigation plan.
+"""Frigg's deliberative actions and the global-navigation planning that orders them.
 
-:func:`global_plan` builds the global-navigation problem from the scenario by the thesis's algorithms
-5-8 (H1/H2/H3, V1/V2/V3 and the 1 m rule), plans it with the STRIPS planner and the scenario's method,
-and turns each step into an action with its start / finish conditions from thesis section 5.2.1.
-For transit_demo that is table 7.1's Launch - Descent - Transit - Operation - Transit - Descent.
+Each action has explicit start, finish and failure conditions (thesis 5.1.1, 5.2.1): it is started
+once, then updated every step and answers with the command for the step and its status, ``running``,
+``finished`` or ``failed`` (with ``failure`` saying why). :func:`plan_global` builds the global task by
+algorithms 5-8 from the current state (so a replan starts where the vehicle is), plans it with the
+scenario's method and maps every step to an action. Sonar and Camera Tracking are Transits towards the
+target estimate, named after the sensor whose detection caused the replan (the thesis keeps them out
+of the planner, 5.2.1). Pure Python: no zenoh.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 from typing import Protocol
 
-from common.mathutil import bearing, dist2, wrap_angle
-from common.messages import EndState, Layer, MissionState, NavEstimate, ObstacleReport
+from common.mathutil import bearing, dist2
+from common.messages import BatteryState, NavEstimate, ObstacleReport
 from common.scenario import Scenario
 from services.frigg_autonomy.commands import Command
 
@@ -21,28 +28,45 @@ DELIBERATIVE_SPEED = 0.3  # m/s, thesis 8.4
 ARRIVAL_TOLERANCE = 1.0  # m, Transit (thesis 5.2.1)
 DEPTH_TOLERANCE = 0.2  # m, Descent: vertical moves finish on the depth, not 1 m short of it
 LAUNCH_CHECK_S = 10.0
+LAUNCH_TIMEOUT_S = 120.0  # a self-check that keeps failing this long fails Launch
 HEADING_FREEZE_M = 2.0  # closer than this the bearing to the waypoint is noise: keep the heading
+SLOWDOWN_M = 2.0  # Descent: heave speed falls off linearly over the last metres (thesis 5.2.1)
+MIN_HEAVE = 0.05  # m/s, the slowest commanded heave near the target depth
+SAFE_ALTITUDE_M = 2.0  # Descent's altitude guard: never closer to the seabed than this
+TIMEOUT_FACTOR = 3.0  # a move times out after this many times its nominal duration ...
+TIMEOUT_MARGIN_S = 60.0  # ... plus this
+
+
+Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
 class Inputs:
-    """What an action sees at step k: Njord's estimate and the obstacle feed of step k-1."""
+    """What an action sees at step k: Njord's estimate, the obstacle feed and the battery of step k-1."""
 
     t: float
     nav: NavEstimate | None
     obstacle: ObstacleReport | None
     nav_fresh: bool
     feed_fresh: bool
+    battery: BatteryState | None = None
 
 
 class Action(Protocol):
+    """The contract of every deliberative action (global and local)."""
+
     name: str
+    failure: str
 
     def start(self, x: Inputs) -> None: ...
 
     def update(self, x: Inputs) -> tuple[Command, str]:
         """The command for this step and the action's status: running, finished or failed."""
         ...
+
+
+def _timeout(distance_m: float, speed: float) -> float:
+    return TIMEOUT_FACTOR * distance_m / speed + TIMEOUT_MARGIN_S
 
 
 @dataclass
@@ -61,18 +85,22 @@ class _Hold:
 @dataclass
 class Launch:
     """A 10 s self-check: navigation estimate and obstacle feed alive and healthy; any failure
-    restarts the count (thesis 5.2.1)."""
+    restarts the count (thesis 5.2.1); failing checks for LAUNCH_TIMEOUT_S fail the action."""
 
     duration_s: float = LAUNCH_CHECK_S
+    timeout_s: float = LAUNCH_TIMEOUT_S
     name: str = "Launch"
     hold: _Hold = field(default_factory=_Hold)
     since: float | None = None
+    started_at: float = 0.0
     restarts: int = 0
+    failure: str = ""
 
     def start(self, x: Inputs) -> None:
         assert x.nav is not None
         self.hold.capture(x.nav)
         self.since = x.t
+        self.started_at = x.t
 
     def update(self, x: Inputs) -> tuple[Command, str]:
         h = self.hold
@@ -82,6 +110,9 @@ class Launch:
             if self.since is not None:
                 self.restarts += 1
             self.since = None
+            if x.t - self.started_at >= self.timeout_s:
+                self.failure = f"self-check failing for {self.timeout_s:.0f} s ({self.restarts} restarts)"
+                return cmd, "failed"
             return cmd, "running"
         if self.since is None:
             self.since = x.t
@@ -90,73 +121,241 @@ class Launch:
 
 @dataclass
 class Descent:
-    """Vertical move to ``depth`` at constant heave speed, north/east and heading held. North/east are
-    the plan's position for this move when it has one (so a Transit's 1 m arrival tolerance is not
-    carried to the end of the mission), else where the vehicle is when the action starts."""
+    """Vertical move to ``depth`` at constant heave speed, slowing over the last SLOWDOWN_M, north/east and
+    heading held. North/east are the plan's position for this move when it has one, else where the
+    vehicle is at the start. Altitude guard (thesis 5.2.1): when the seabed is closer than the planned
+    depth allows, the vehicle holds SAFE_ALTITUDE_M above it and the action finishes there, recording the
+    reachable depth in ``guarded_depth`` for the planner."""
 
     depth: float
     at: tuple[float, float] | None = None
     name: str = "Descent"
     hold: _Hold = field(default_factory=_Hold)
+    guarded_depth: float | None = None
+    started_at: float = 0.0
+    timeout_s: float = 0.0
+    failure: str = ""
 
     def start(self, x: Inputs) -> None:
         assert x.nav is not None
         self.hold.capture(x.nav)
         if self.at is not None:
             self.hold.north, self.hold.east = self.at
+        self.started_at = x.t
+        self.timeout_s = _timeout(abs(self.depth - x.nav.depth), DELIBERATIVE_SPEED)
+
+    def target_depth(self, nav: NavEstimate) -> float:
+        """The planned depth, or the deepest safe one when the altimeter shows the seabed too close."""
+        if nav.altitude is not None and self.depth > nav.depth:
+            limit = nav.depth + nav.altitude - SAFE_ALTITUDE_M
+            if limit < self.depth:
+                return max(nav.depth if self.guarded_depth is None else self.guarded_depth, limit)
+        return self.depth
 
     def update(self, x: Inputs) -> tuple[Command, str]:
         h = self.hold
-        cmd = Command(self.name, h.north, h.east, self.depth, h.heading, heave=DELIBERATIVE_SPEED)
-        done = x.nav is not None and abs(x.nav.depth - self.depth) < DEPTH_TOLERANCE
-        return cmd, "finished" if done else "running"
+        if x.nav is None:
+            return Command(self.name, h.north, h.east, h.depth, h.heading, heave=DELIBERATIVE_SPEED), "running"
+        goal = self.target_depth(x.nav)
+        guarded = goal < self.depth - 1e-9
+        if guarded:
+            self.guarded_depth = goal
+        left = abs(x.nav.depth - goal)
+        heave = max(MIN_HEAVE, DELIBERATIVE_SPEED * min(1.0, left / SLOWDOWN_M))
+        cmd = Command(
+            self.name, h.north, h.east, goal, h.heading, heave=heave, behaviour="altitude_guard" if guarded else ""
+        )
+        if left < DEPTH_TOLERANCE:
+            return cmd, "finished"
+        if x.t - self.started_at > self.timeout_s:
+            self.failure = f"timed out after {self.timeout_s:.0f} s, {left:.1f} m from depth {goal:.1f}"
+            return cmd, "failed"
+        return cmd, "running"
 
 
 @dataclass
 class Transit:
-    """Horizontal move at constant depth, heading along the motion, finished within 1 m."""
+    """Horizontal motion at constant depth, heading along the motion, waypoint by waypoint; each is reached
+    within ARRIVAL_TOLERANCE. ``name`` is SonarTracking / CameraTracking when the waypoint is a target
+    estimate from that sensor."""
 
     north: float
     east: float
     depth: float
     name: str = "Transit"
     heading: float = 0.0
+    waypoints: list[tuple[float, float]] = field(default_factory=list)
+    index: int = 0
+    leg_start: Vec3 | None = None
+    started_at: float = 0.0
+    timeout_s: float = 0.0
+    failure: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.waypoints:
+            self.waypoints = [(self.north, self.east)]
+
+    @property
+    def waypoint(self) -> tuple[float, float]:
+        return self.waypoints[min(self.index, len(self.waypoints) - 1)]
 
     def start(self, x: Inputs) -> None:
         assert x.nav is not None
         self.heading = x.nav.heading
-        if dist2(x.nav.north, x.nav.east, self.north, self.east) > HEADING_FREEZE_M:
-            self.heading = bearing(x.nav.north, x.nav.east, self.north, self.east)
+        self.leg_start = (x.nav.north, x.nav.east, self.depth)
+        n, e = self.waypoint
+        if dist2(x.nav.north, x.nav.east, n, e) > HEADING_FREEZE_M:
+            self.heading = bearing(x.nav.north, x.nav.east, n, e)
+        self.started_at = x.t
+        pts = [(x.nav.north, x.nav.east), *self.waypoints]
+        self.timeout_s = _timeout(sum(dist2(*a, *b) for a, b in itertools.pairwise(pts)), DELIBERATIVE_SPEED)
+
+    def skip_waypoint(self) -> bool:
+        """Drop the current waypoint (it lies in an obstacle's danger region); False if it was the last."""
+        if self.index + 1 >= len(self.waypoints):
+            return False
+        self.leg_start = (*self.waypoint, self.depth)
+        self.index += 1
+        return True
+
+    def move_waypoint(self, north: float, east: float) -> None:
+        self.waypoints[self.index] = (north, east)
+        if self.index == len(self.waypoints) - 1:
+            self.north, self.east = north, east
 
     def update(self, x: Inputs) -> tuple[Command, str]:
+        n, e = self.waypoint
         d = math.inf
         if x.nav is not None:
-            d = dist2(x.nav.north, x.nav.east, self.north, self.east)
+            d = dist2(x.nav.north, x.nav.east, n, e)
+            while d < ARRIVAL_TOLERANCE and self.index + 1 < len(self.waypoints):
+                self.leg_start = (n, e, self.depth)
+                self.index += 1
+                n, e = self.waypoint
+                d = dist2(x.nav.north, x.nav.east, n, e)
             if d > HEADING_FREEZE_M:
-                self.heading = bearing(x.nav.north, x.nav.east, self.north, self.east)
-        cmd = Command(self.name, self.north, self.east, self.depth, self.heading, surge=DELIBERATIVE_SPEED)
-        return cmd, "finished" if d < ARRIVAL_TOLERANCE else "running"
+                self.heading = bearing(x.nav.north, x.nav.east, n, e)
+        cmd = Command(self.name, n, e, self.depth, self.heading, surge=DELIBERATIVE_SPEED)
+        if d < ARRIVAL_TOLERANCE:
+            return cmd, "finished"
+        if x.t - self.started_at > self.timeout_s:
+            self.failure = f"timed out after {self.timeout_s:.0f} s, {d:.1f} m from the waypoint"
+            return cmd, "failed"
+        return cmd, "running"
+
+
+class LocalOperation(Protocol):
+    """What Operation hands over to: the local-operation sub-planner (local_ops.LocalOps)."""
+
+    failure: str
+
+    def start(self, x: Inputs) -> None: ...
+
+    def update(self, x: Inputs) -> tuple[Command | None, str]: ...
 
 
 @dataclass
 class Operation:
-    """Local operation at the site. With no operations requested it finishes at once; the local
-    sub-planner (Mapping, Sampling, Charging) belongs to a later issue."""
+    """Local operation at the site: hands over to the sub-planner and waits for its goals (thesis 5.2.2).
+    Without a sub-planner (no operations requested) it finishes at once."""
 
+    local: LocalOperation | None = None
     name: str = "Operation"
     hold: _Hold = field(default_factory=_Hold)
+    failure: str = ""
 
     def start(self, x: Inputs) -> None:
         assert x.nav is not None
         self.hold.capture(x.nav)
+        if self.local is not None:
+            self.local.start(x)
 
     def update(self, x: Inputs) -> tuple[Command, str]:
         h = self.hold
-        return Command(self.name, h.north, h.east, h.depth, h.heading), "finished"
+        hold = Command(self.name, h.north, h.east, h.depth, h.heading)
+        if self.local is None:
+            return hold, "finished"
+        cmd, status = self.local.update(x)
+        if status == "failed":
+            self.failure = self.local.failure
+        return cmd or hold, status
+
+
+@dataclass
+class StationKeeping:
+    """Hold a pose: before a plan exists, on errors, and when nothing else applies (thesis 5.2.1). Never
+    finishes by itself."""
+
+    pose: tuple[float, float, float, float] | None = None
+    name: str = "StationKeeping"
+    failure: str = ""
+
+    def start(self, x: Inputs) -> None:
+        if self.pose is None and x.nav is not None:
+            self.pose = (x.nav.north, x.nav.east, x.nav.depth, x.nav.heading)
+
+    def update(self, x: Inputs) -> tuple[Command, str]:
+        if self.pose is None:
+            self.start(x)
+        n, e, d, psi = self.pose or (0.0, 0.0, 0.0, 0.0)
+        return Command(self.name, n, e, d, psi), "running"
+
+
+# ------------------------------------------------------------------ planning
 
 
 class PlanningFailed(Exception):
-    """No global plan: the mission cannot start; the message says why."""
+    """No plan: the message says why."""
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    """A plan from the STRIPS planner with its statistics (what every plan event records)."""
+
+    steps: list[str]
+    method: str
+    expanded: int
+    generated: int
+
+
+@lru_cache(maxsize=4)
+def _domain(path: str) -> object:
+    from services.frigg_autonomy.planner.pddl_io import parse_domain
+
+    return parse_domain(path)
+
+
+def solve(domain_path: Path, problem_text: str, method: str, what: str) -> PlanOutcome:
+    """Ground and plan one problem with a named method; PlanningFailed says why there is no plan."""
+    from services.frigg_autonomy.planner.api import METHODS, plan_task
+    from services.frigg_autonomy.planner.grounding import Unreachable, ground
+    from services.frigg_autonomy.planner.pddl_io import parse_problem_text
+
+    if method not in METHODS:
+        raise PlanningFailed(f"unknown planning method {method!r}; choose from {', '.join(METHODS)}")
+    domain = _domain(str(domain_path))
+    problem = parse_problem_text(problem_text, domain, f"<{what}>")  # type: ignore[arg-type]
+    try:
+        task = ground(domain, problem)  # type: ignore[arg-type]
+    except Unreachable as exc:
+        raise PlanningFailed(f"{what} is unsolvable: {exc}") from None
+    m = METHODS[method]
+    r = plan_task(task, m.search, m.heuristic, m.helpful, m.weight, time_limit_s=10.0)
+    if not r.solved:
+        raise PlanningFailed(f"no plan for {what} ({method}): {r.reason}")
+    return PlanOutcome(list(r.plan), method, r.expanded, r.generated)
+
+
+@dataclass(frozen=True)
+class GlobalState:
+    """What the global planner needs: where the vehicle is, the target estimate, the end, and progress."""
+
+    position: Vec3
+    target: Vec3
+    end: Vec3
+    started: bool = False
+    operation_done: bool = False
+    depth_cap: float | None = None  # the deepest depth the altitude guard allowed, if it acted
 
 
 @dataclass(frozen=True)
@@ -168,113 +367,68 @@ class GlobalPlan:
     generated: int
 
 
-def global_plan(sc: Scenario) -> GlobalPlan:
-    """Plan global navigation for ``sc`` and map each step to an executable action."""
-    from services.frigg_autonomy.planner import rov_tasks as rt
-    from services.frigg_autonomy.planner.api import METHODS, plan_task
-    from services.frigg_autonomy.planner.grounding import Unreachable, ground
-    from services.frigg_autonomy.planner.pddl_io import parse_domain, parse_problem_text
+def goal_reached(s: GlobalState) -> bool:
+    """The global goal holds under the 1 m rule: launched, operation done, at the end in both planes."""
+    from services.frigg_autonomy.planner.rov_tasks import SAME_PLACE_M
 
-    st, site, end = sc.vehicle.start, sc.mission.operation_site, sc.mission.end
-    pts = ((st.north, st.east, st.depth), (site.north, site.east, site.depth), (end.north, end.east, end.depth))
-    symbols = rt.global_symbols(*pts)
-    domain = parse_domain(rt.GLOBAL_DOMAIN)
-    problem = parse_problem_text(rt.global_problem_from_scenario(sc), domain, f"<global problem of {sc.name}>")
-    try:
-        task = ground(domain, problem)
-    except Unreachable as exc:
-        raise PlanningFailed(f"global navigation is unsolvable: {exc}") from None
-    m = METHODS[sc.mission.global_method]
-    r = plan_task(task, m.search, m.heuristic, m.helpful, m.weight, time_limit_s=10.0)
-    if not r.solved:
-        raise PlanningFailed(f"no global plan ({sc.mission.global_method}): {r.reason}")
+    p, e = s.position, _capped(s.end, s.depth_cap)
+    return (
+        s.started
+        and s.operation_done
+        and dist2(p[0], p[1], e[0], e[1]) < SAME_PLACE_M
+        and abs(p[2] - e[2]) < SAME_PLACE_M
+    )
+
+
+def _capped(p: Vec3, cap: float | None) -> Vec3:
+    return p if cap is None or p[2] <= cap else (p[0], p[1], cap)
+
+
+def plan_global(
+    s: GlobalState,
+    method: str,
+    operation: Callable[[], Action] | None = None,
+    tracking: str | None = None,
+    name: str = "global-navigation",
+) -> GlobalPlan:
+    """Plan global navigation from ``s`` and map each step to an action. ``operation`` makes the
+    Operation action (with its sub-planner); ``tracking`` (sonar / camera) names the Transit towards the
+    target estimate after a detection."""
+    from services.frigg_autonomy.planner import rov_tasks as rt
+
+    target, end = _capped(s.target, s.depth_cap), _capped(s.end, s.depth_cap)
+    symbols = rt.global_symbols(s.position, target, end)
+    text = rt.global_navigation_problem(s.position, target, end, s.started, s.operation_done, name)
+    out = solve(rt.GLOBAL_DOMAIN, text, method, "global navigation")
     actions: list[Action] = []
-    for step in rt.plan_waypoints(r.plan, symbols):
+    for step in rt.plan_waypoints(out.steps, symbols):
         n, e, d = step.waypoint
         if step.action == "launch":
             actions.append(Launch())
         elif step.action == "descent":
+            # The 1 m rule merged the vehicle's position with a goal's: hold the goal's north/east, not where
+            # the vehicle happened to be when it arrived (within the arrival tolerance).
+            for p in (end, target) if s.operation_done else (target, end):
+                if dist2(n, e, p[0], p[1]) < rt.SAME_PLACE_M:
+                    n, e = p[0], p[1]
+                    break
             actions.append(Descent(d, (n, e)))
         elif step.action == "transit":
-            actions.append(Transit(n, e, d))
+            to_target = not s.operation_done and (n, e) == symbols.horizontal[symbols.target_h]
+            label = f"{tracking.capitalize()}Tracking" if tracking and to_target else "Transit"
+            actions.append(Transit(n, e, d, name=label))
         else:
-            actions.append(Operation())
-    return GlobalPlan(actions, r.plan, sc.mission.global_method, r.expanded, r.generated)
+            actions.append(operation() if operation is not None else Operation())
+    return GlobalPlan(actions, out.steps, method, out.expanded, out.generated)
 
 
-@dataclass(frozen=True)
-class MissionEvent:
-    kind: str
-    t: float
-    action: str
-    layer: Layer
-    message: str = ""
+def initial_state(sc: Scenario) -> GlobalState:
+    """The global state at the start: the target estimate is mission.target, else the operation site."""
+    st, end = sc.vehicle.start, sc.mission.end
+    tg = sc.mission.target or sc.mission.operation_site
+    return GlobalState((st.north, st.east, st.depth), (tg.north, tg.east, tg.depth), (end.north, end.east, end.depth))
 
 
-@dataclass
-class Mission:
-    """Runs a plan action by action; before navigation exists and after the end it keeps station."""
-
-    plan: list[Action]
-    index: int = -1
-    state: MissionState = "waiting"
-    end_state: EndState | None = None
-    reason: str = ""
-    last: Command | None = None
-
-    @property
-    def plan_names(self) -> list[str]:
-        return [a.name for a in self.plan]
-
-    @property
-    def action(self) -> str:
-        if 0 <= self.index < len(self.plan):
-            return self.plan[self.index].name
-        return "StationKeeping"
-
-    def step(self, x: Inputs) -> tuple[Command | None, list[MissionEvent]]:
-        """One supervision step. Returns the command in force (None until a navigation estimate
-        exists: Njord then holds its own pose) and the events of this step."""
-        events: list[MissionEvent] = []
-        if self.state in ("completed", "failed", "manual_control"):
-            return self._keep_station(x), events
-        if x.nav is None:
-            return None, events
-        if self.index < 0:
-            self.state = "running"
-            self._start(0, x, events)
-        while True:
-            act = self.plan[self.index]
-            cmd, status = act.update(x)
-            if status == "running":
-                self.last = cmd
-                return cmd, events
-            events.append(
-                MissionEvent(
-                    "action_finished" if status == "finished" else "action_failed", x.t, act.name, "deliberative"
-                )
-            )
-            if status == "failed":
-                self.state, self.end_state, self.reason = "failed", "failed", f"{act.name} failed"
-                return self._keep_station(x), events
-            if self.index + 1 >= len(self.plan):
-                self.state, self.end_state, self.reason = "completed", "completed", "all actions finished"
-                self.index = len(self.plan)
-                events.append(MissionEvent("mission_completed", x.t, "StationKeeping", "deliberative"))
-                return self._keep_station(x), events
-            self._start(self.index + 1, x, events)
-
-    def _start(self, i: int, x: Inputs, events: list[MissionEvent]) -> None:
-        self.index = i
-        self.plan[i].start(x)
-        events.append(MissionEvent("action_started", x.t, self.plan[i].name, "deliberative"))
-
-    def _keep_station(self, x: Inputs) -> Command | None:
-        if self.last is None or self.last.action != "StationKeeping":
-            src = self.last or (
-                Command("StationKeeping", x.nav.north, x.nav.east, x.nav.depth, x.nav.heading) if x.nav else None
-            )
-            if src is None:
-                return None
-            self.last = Command("StationKeeping", src.north, src.east, src.depth, wrap_angle(src.heading))
-        return self.last
+def global_plan(sc: Scenario) -> GlobalPlan:
+    """The initial global plan of a scenario with its global method."""
+    return plan_global(initial_state(sc), sc.mission.global_method, name="global-navigation")
