@@ -137,6 +137,70 @@ class NavEstimate(Message):
     rejected: int = Field(0, ge=0, description="sensor samples rejected so far (NaN, invalid, out of range)")
 
 
+NjordMode = Literal["station_keeping", "manual", "waypoint", "autonomy"]
+
+
+class NjordStatus(Message):
+    """Njord's state every step: the control mode, any alarm (e.g. no setpoint in autonomy), whether
+    and where the thrust allocation saturated, and the observer's health."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/njord/status"
+    step: int = Field(ge=0)
+    t_s: float
+    mode: NjordMode
+    alarm: str = Field("", description='"" when none')
+    saturated: bool = False
+    thruster_saturated: list[bool] = Field(default_factory=list, description="per thruster: at its thrust limit")
+    rejected: dict[str, int] = Field(default_factory=dict, description="observer's rejected samples per sensor")
+    quality: float = Field(ge=0.0, le=1.0)
+    pos_std_m: float = Field(0.0, ge=0.0, description="observer's horizontal position standard deviation")
+    waypoint_index: int | None = Field(None, description="waypoint mode: index of the waypoint being tracked")
+
+
+class ManualCommand(Message):
+    """Joystick command for manual mode: body-frame speeds (m/s) and yaw rate (rad/s)."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/njord/manual"
+    surge: float = 0.0
+    sway: float = 0.0
+    heave: float = 0.0
+    yaw_rate: float = 0.0
+
+
+#: Queryable for Njord's control mode: payload a NjordModeRequest as JSON, reply a NjordModeReply as
+#: JSON. An empty payload asks for the mode in force without changing it.
+NJORD_MODE_KEY = "rov/{vehicle}/njord/mode"
+
+
+class NjordModeRequest(BaseModel):
+    """Switch Njord's mode; ``waypoints`` ([[north, east, depth], ...]) and ``speed`` for waypoint mode."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    mode: NjordMode
+    waypoints: list[list[float]] | None = None
+    speed: float | None = Field(None, gt=0.0, le=2.0, description="waypoint mode speed, m/s (default 0.3)")
+
+    @field_validator("waypoints")
+    @classmethod
+    def _triples(cls, v: list[list[float]] | None) -> list[list[float]] | None:
+        if v is not None:
+            for i, wp in enumerate(v):
+                if len(wp) != 3:
+                    raise ValueError(f"waypoints[{i}] must be [north, east, depth], got {len(wp)} numbers")
+                if wp[2] < 0:
+                    raise ValueError(f"waypoints[{i}]: depth must be >= 0")
+        return v
+
+
+class NjordModeReply(Message):
+    """Njord's answer to a mode query."""
+
+    KEY: ClassVar[str] = NJORD_MODE_KEY
+    ok: bool
+    mode: NjordMode
+    message: str = ""
+
+
 # ---------------------------------------------------------------- Frigg (autonomy)
 
 Layer = Literal["deliberative", "reactive", "none"]
@@ -182,6 +246,23 @@ class MissionStatus(Message):
     depth: float
     end_state: EndState | None = None
     reason: str = ""
+    behaviour: str = Field("", description="behaviour that owns the setpoint in force, if any")
+    replans: int = Field(0, ge=0, description="global replans so far (the initial plan not counted)")
+
+
+#: Queryable for operator goal changes during the mission: payload one JSON object, {"end": {north, east,
+#: depth}}, {"delete_operation": i} or {"change_operation": {"index": i, "operation": {...}}}; the reply is a
+#: FriggGoalReply as JSON. Accepted requests apply at the next step.
+FRIGG_GOAL_KEY = "rov/{vehicle}/frigg/goal"
+
+
+class FriggGoalReply(Message):
+    """Frigg's answer to a goal query."""
+
+    KEY: ClassVar[str] = FRIGG_GOAL_KEY
+    accepted: bool
+    request: str = ""
+    message: str = ""
 
 
 # ---------------------------------------------------------------- obstacle feed
@@ -202,6 +283,7 @@ class ObstacleReport(Message):
     diameter: float = Field(0.0, ge=0.0)
     distance_m: float | None = None
     obstacle_id: int | None = None
+    spurious: bool = Field(False, description="a false detection (the feed's seabed clutter option), for the record")
 
 
 # ---------------------------------------------------------------- every service
@@ -219,6 +301,10 @@ class Ack(Message):
         default_factory=list, description="topics (last key chunk) published for this step, before the ack"
     )
     decode_errors: int = Field(0, ge=0)
+
+
+#: Event kind of a service's last word: its publish counts per key expression (Node.report_published).
+PUBLISHED_EVENT = "published"
 
 
 class Event(Message):
@@ -338,3 +424,25 @@ class InjectReply(Message):
 
 
 MODELS = (*MODELS, TetherTension, BatteryState, TargetDetection, InjectReply)
+MODELS = (*MODELS, NjordStatus, ManualCommand, NjordModeReply)
+MODELS = (*MODELS, FriggGoalReply)
+
+
+# ---- obstacle feed additions (issue 7)
+
+
+class VslamPose(Message):
+    """The VSLAM motion estimate (the feed's ``pose`` option): the true pose plus a drift that grows with
+    time, as a visual odometry's does. ``drift_m`` is the horizontal error, for the record."""
+
+    KEY: ClassVar[str] = "rov/{vehicle}/vslam/pose"
+    step: int = Field(ge=0)
+    t_s: float
+    north: float
+    east: float
+    depth: float
+    heading: float = Field(description="rad")
+    drift_m: float = Field(ge=0.0)
+
+
+MODELS = (*MODELS, VslamPose)

@@ -9,7 +9,20 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    TypeAdapter,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from common.expect import Expectations
+from common.expect import problems as expect_problems
 
 
 class _Strict(BaseModel):
@@ -43,18 +56,61 @@ class VehicleSpec(_Strict):
 PlanningMethod = Literal["bfs", "hps", "ffs", "hffs"]
 
 
+#: Frigg's replanning strategies (thesis section 3.2).
+SupervisionMode = Literal["run_lookahead", "run_lazy_lookahead", "run_concurrent_lookahead"]
+Vec3 = tuple[float, float, float]
+
+
+class MappingSpec(_Strict):
+    waypoints: list[Vec3] = Field(min_length=1, description="fixed setpoints [north, east, depth], in order")
+
+
+class MappingOperation(_Strict):
+    """Mapping: follow fixed setpoints (thesis 5.2.2, table 7.7)."""
+
+    mapping: MappingSpec
+
+
+class SamplingSpec(_Strict):
+    center: Vec3 = Field(description="[north, east, depth] of the sampling region's centre")
+    radius: float = Field(gt=0.0, description="the region's horizontal radius, m")
+
+
+class SamplingOperation(_Strict):
+    """Sampling: reach a region along an A* path (thesis 5.2.2)."""
+
+    sampling: SamplingSpec
+
+
+def _operation_kind(v: Any) -> str | None:
+    """The operation's kind is its only key, so an error names the fields of that kind alone."""
+    if isinstance(v, dict):
+        return next((k for k in ("mapping", "sampling") if k in v), None)
+    return "mapping" if isinstance(v, MappingOperation) else "sampling" if isinstance(v, SamplingOperation) else None
+
+
+OperationSpec = Annotated[
+    Annotated[MappingOperation, Tag("mapping")] | Annotated[SamplingOperation, Tag("sampling")],
+    Discriminator(
+        _operation_kind,
+        custom_error_type="operation_kind",
+        custom_error_message="an operation is {mapping: {waypoints: [[n, e, d], ...]}} or "
+        "{sampling: {center: [n, e, d], radius: r}}",
+    ),
+]
+
+
 class MissionSpec(_Strict):
     operation_site: Point
     end: Point
     global_method: PlanningMethod = Field("hps", description="planning method of global navigation (thesis: hps)")
-    operations: list[dict[str, Any]] = Field(default_factory=list)
-
-    @field_validator("operations")
-    @classmethod
-    def _no_operations_yet(cls, v: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        if v:
-            raise ValueError("local operations (mapping / sampling / charging) are not implemented yet; use []")
-        return v
+    local_method: PlanningMethod = Field("ffs", description="planning method of the local operation (thesis: ffs)")
+    supervision: SupervisionMode = Field(
+        "run_lookahead", description="replanning strategy; the thesis recommends run_lookahead for ROVs"
+    )
+    target: Point | None = Field(None, description="the target estimate the mission starts with; default the site")
+    operations: list[OperationSpec] = Field(default_factory=list, description="local operations, in request order")
+    charge_until_soc: float = Field(0.9, gt=0.0, le=1.0, description="Charging ends at this state of charge")
 
 
 class Obstacle(_Strict):
@@ -104,12 +160,13 @@ class WorldSpec(_Strict):
     seabed_depth: float = Field(gt=0.0, description="depth of the seabed, m (at seabed_slope.origin)")
     seabed_slope: SeabedSlope = Field(default_factory=lambda: SeabedSlope())
     obstacles: list[Obstacle] = Field(default_factory=list, description="unknown to the planner")
+    known_obstacles: list[Obstacle] = Field(default_factory=list, description="given to the path planner")
     current: CurrentSpec = Field(default_factory=lambda: CurrentSpec())
     target: Point | None = Field(None, description="true position of the structure of interest")
     vessel: HorizontalPoint | None = Field(None, description="surface vessel (USBL, tether); default above start")
     dock: Dock | None = None
 
-    @field_validator("obstacles")
+    @field_validator("obstacles", "known_obstacles")
     @classmethod
     def _unique_ids(cls, v: list[Obstacle]) -> list[Obstacle]:
         ids = [o.id for o in v]
@@ -226,8 +283,33 @@ class TetherSpec(_Strict):
     noise_n: float = Field(5.0, ge=0.0, description="measurement noise std, N")
 
 
+class FeedPoseSpec(_Strict):
+    """The VSLAM motion estimate (rov/<vehicle>/vslam/pose): the true pose plus a drift that grows with
+    time: a steady part in a seeded random horizontal direction and a random walk."""
+
+    drift_mps: float = Field(0.002, ge=0.0, description="steady horizontal drift speed, m/s")
+    random_walk_m_per_sqrt_s: float = Field(0.005, ge=0.0, description="horizontal random walk, m/sqrt(s)")
+    depth_noise_m: float = Field(0.02, ge=0.0, description="white noise on depth, m")
+    heading_drift_deg_per_s: float = Field(0.0, ge=0.0, description="steady heading drift, deg/s")
+    obstacles_in_vslam_frame: bool = Field(
+        True, description="reported obstacle positions carry the pose's horizontal drift (VSLAM maps in its frame)"
+    )
+
+
 class ObstacleFeedSpec(_Strict):
+    """The feed of paper II-E; every realism option is off by default (exact ground truth)."""
+
     range_m: float = Field(5.0, gt=0.0, description="report the closest obstacle whose surface is this near")
+    position_noise_m: float = Field(0.0, ge=0.0, description="std of each coordinate of a reported centre, m")
+    size_noise_m: float = Field(0.0, ge=0.0, description="std of a reported diameter, m (kept positive)")
+    detection_probability: float = Field(
+        1.0, gt=0.0, le=1.0, description="chance per step of seeing an obstacle in range"
+    )
+    false_detection_rate_hz: float = Field(
+        0.0, ge=0.0, description="false detections on the seabed per second, while the seabed is within range"
+    )
+    false_detection_diameter_m: float = Field(0.5, gt=0.0, description="diameter reported for a false detection, m")
+    pose: FeedPoseSpec | None = Field(None, description="publish a drifting VSLAM pose estimate; off when absent")
 
 
 SensorName = Literal["depth", "dvl", "altitude", "compass", "gyro", "usbl"]
@@ -345,6 +427,7 @@ class Scenario(_Strict):
     sensors: SensorSpec = Field(default_factory=SensorSpec)
     tether: TetherSpec = Field(default_factory=TetherSpec)
     obstacle_feed: ObstacleFeedSpec = Field(default_factory=ObstacleFeedSpec)
+    expect: Expectations | None = Field(None, description="what must hold at the end of a run (common/expect.py)")
 
     def seabed_at(self, north: float, east: float) -> float:
         """Seabed depth under (north, east): a plane through seabed_depth at the slope's origin."""
@@ -410,6 +493,57 @@ def semantic_problems(sc: Scenario) -> list[tuple[tuple[str | int, ...], str]]:
         if isinstance(e, ThrusterFailure) and n_thrusters is not None and e.thruster > n_thrusters:
             out.append(
                 (("events", i, "thruster"), f"thruster {e.thruster} does not exist (the vehicle has {n_thrusters})")
+            )
+    out += _mission_problems(sc)
+    if sc.expect is not None:
+        out += [(("expect", *loc), msg) for loc, msg in expect_problems(sc.expect, set(seen))]
+    return out
+
+
+def _mission_problems(sc: Scenario) -> list[tuple[tuple[str | int, ...], str]]:
+    """Frigg's fields: operation points in the water and clear of the known obstacles, a dock when the
+    battery can run low during operations, event indices that exist, a charge level above the low one."""
+    out: list[tuple[tuple[str | int, ...], str]] = []
+    m, w = sc.mission, sc.world
+    pts: list[tuple[tuple[str | int, ...], tuple[float, float, float]]] = []
+    if m.target is not None:
+        pts.append((("mission", "target"), (m.target.north, m.target.east, m.target.depth)))
+    for i, op in enumerate(m.operations):
+        if isinstance(op, MappingOperation):
+            pts += [
+                (("mission", "operations", i, "mapping", "waypoints", j), p) for j, p in enumerate(op.mapping.waypoints)
+            ]
+        else:
+            pts.append((("mission", "operations", i, "sampling", "center"), op.sampling.center))
+    for loc, (n, e, d) in pts:
+        sb = sc.seabed_at(n, e)
+        if not 0.0 <= d < sb:
+            out.append((loc, f"depth {d} is not in the water (0 to below the seabed at {round(sb, 3)} m)"))
+        for o in w.known_obstacles:
+            if ((n - o.north) ** 2 + (e - o.east) ** 2 + (d - o.depth) ** 2) ** 0.5 <= o.diameter / 2:
+                out.append((loc, f"lies inside known obstacle {o.id}"))
+    for i, o in enumerate(w.known_obstacles):
+        if any(h.id == o.id for h in w.obstacles):
+            out.append((("world", "known_obstacles", i, "id"), f"obstacle id {o.id} is also used in world.obstacles"))
+    if m.charge_until_soc <= sc.vehicle.battery.low_threshold:
+        out.append(
+            (
+                ("mission", "charge_until_soc"),
+                f"must be above vehicle.battery.low_threshold ({sc.vehicle.battery.low_threshold})",
+            )
+        )
+    low_can_happen = sc.vehicle.battery.initial_soc <= sc.vehicle.battery.low_threshold or any(
+        isinstance(e, LowBattery) for e in sc.events
+    )
+    if m.operations and low_can_happen and w.dock is None:
+        out.append((("world", "dock"), "the battery runs low during the operations and Charging needs a dock"))
+    for i, e in enumerate(sc.events):
+        if isinstance(e, DeleteOperation) and e.index >= len(m.operations):
+            out.append(
+                (
+                    ("events", i, "index"),
+                    f"operation {e.index} does not exist (mission.operations has {len(m.operations)})",
+                )
             )
     return out
 

@@ -23,7 +23,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from common.codec import DecodeError, decode, encode
-from common.messages import DEFAULT_VEHICLE, Event, Message, key
+from common.messages import DEFAULT_VEHICLE, PUBLISHED_EVENT, Event, Message, key
 
 M = TypeVar("M", bound=Message)
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
@@ -108,6 +108,10 @@ class Node:
         self.log = log or logging.getLogger(service)
         self.stop = threading.Event()
         self.decode_errors: Counter[str] = Counter()
+        #: samples put per key expression, reported by :meth:`report_published` so a recorder can
+        #: prove it lost nothing
+        self.published: Counter[str] = Counter()
+        self._count_lock = threading.Lock()  # events are also put from zenoh's threads
         self._token: Any = None
         self._decl: list[Any] = []
         self.install_signal_handlers()  # before anything a peer can see, e.g. our liveliness token
@@ -122,11 +126,15 @@ class Node:
     def publisher(self, model: type[M], service: str | None = None) -> Callable[[M], None]:
         """A put function for ``model``'s topic. Congestion control BLOCK: in this system a lost
         command or tick is a bug, never an acceptable drop."""
-        pub = self.session.declare_publisher(self.key(model, service), congestion_control=zenoh.CongestionControl.BLOCK)
+        ke = self.key(model, service)
+        pub = self.session.declare_publisher(ke, congestion_control=zenoh.CongestionControl.BLOCK)
         self._decl.append(pub)
+        published, lock = self.published, self._count_lock
 
         def put(msg: M) -> None:
             pub.put(encode(msg))
+            with lock:
+                published[ke] += 1
 
         return put
 
@@ -163,6 +171,15 @@ class Node:
         except Exception:
             self.log.exception("could not publish event %s", kind)
 
+    def report_published(self) -> None:
+        """Publish the event ``published``: samples put so far per key expression, this event included.
+        :meth:`close` sends it last, so it covers everything the service ever published."""
+        with self._count_lock:
+            counts = dict(self.published)
+        ev_key = key(Event, self.vehicle, self.service)
+        counts[ev_key] = counts.get(ev_key, 0) + 1
+        self.event(PUBLISHED_EVENT, f"{sum(counts.values())} samples on {len(counts)} keys", **counts)
+
     @property
     def total_decode_errors(self) -> int:
         return sum(self.decode_errors.values())
@@ -193,6 +210,7 @@ class Node:
 
         def _close() -> None:
             try:
+                self.report_published()
                 if self._token is not None:
                     self._token.undeclare()
                 for d in reversed(self._decl):

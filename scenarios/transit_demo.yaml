@@ -10,3 +10,10 @@ world:
   obstacles: []
 events: []
 limits: {sim_time_s: 1200}
+expect:
+  completed: true
+  end_state: completed
+  collisions: 0
+  final_position_error_m: {le: 1.0}
+  max_speed_mps: {le: 0.35}
+  actions_include: [Launch, Descent, Transit, Operation, Transit, Descent]

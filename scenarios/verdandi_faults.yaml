@@ -20,7 +20,7 @@ world:
 events:
   - {at_s: 20, event: sensor_dropout, sensor: usbl, duration_s: 15}
   - {at_s: 40, event: sensor_nan, sensor: depth, duration_s: 2}
-  - {at_s: 50, event: cable_snag, duration_s: 10}
+  - {at_s: 50, event: cable_snag, duration_s: 3}  # shorter than the 5 s confirmation: no hand-over to manual
   - {when: {near: [7036902, 570125, 15], within_m: 3}, event: low_battery}
   - {at_s: 120, event: current_change, current: {north: 0.02, east: 0.02}}
   - {at_s: 130, event: new_obstacle, obstacle: {id: 3, north: 7036960, east: 570100, depth: 10, diameter: 2}}

@@ -1,4 +1,5 @@
-"""The `rov` command line: run a mission, start a router, print schemas."""
+"""The `rov` command line: run a mission, check scenarios' expectations, plot a run, start a router,
+plan, print schemas."""
 
 from __future__ import annotations
 
@@ -12,15 +13,39 @@ def _cmd_run(a: argparse.Namespace) -> int:
     from services.runner import run_mission
 
     out = a.out or f"runs/{Path(a.scenario).stem}"
-    code, _ = run_mission(a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle)
+    code, _ = run_mission(
+        a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle, plot=not a.no_plot
+    )
     return code
+
+
+def _cmd_check(a: argparse.Namespace) -> int:
+    from services.runner import check_scenarios
+
+    return check_scenarios(a.scenarios, a.out_root, seed=a.seed, plot=not a.no_plot)
+
+
+def _cmd_plot(a: argparse.Namespace) -> int:
+    from services.plot import PlotError, load_run, plot_run
+    from services.report import write_report
+
+    try:
+        log = load_run(Path(a.dir))
+        figures = plot_run(Path(a.dir), log)
+        report = write_report(Path(a.dir), figures, log)
+    except PlotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for f in [*figures, report]:
+        print(f)
+    return 0
 
 
 def _cmd_monitor(a: argparse.Namespace) -> int:
     from services.runner import watch_mission
 
     out = a.out or f"runs/{Path(a.scenario).stem}"
-    return watch_mission(a.scenario, out, a.connect, seed=a.seed, vehicle=a.vehicle)
+    return watch_mission(a.scenario, out, a.connect, seed=a.seed, vehicle=a.vehicle, plot=not a.no_plot)
 
 
 def _cmd_router(a: argparse.Namespace) -> int:
@@ -110,7 +135,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--realtime", type=float, metavar="FACTOR", help="real time at FACTOR instead of lockstep")
     r.add_argument("--connect", metavar="ENDPOINT", help="use this running router instead of starting one")
     r.add_argument("--vehicle", default="minerva", help="vehicle id in key expressions (default minerva)")
+    r.add_argument("--no-plot", action="store_true", help="skip the figures and report.md")
     r.set_defaults(func=_cmd_run)
+
+    c = sub.add_parser("check", help="run scenarios; exit 0 only if every expectation of every one holds")
+    c.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files")
+    c.add_argument("--out-root", default="runs/check", metavar="DIR", help="runs go to DIR/<name> (default runs/check)")
+    c.add_argument("--seed", type=int, help="override every scenario's seed")
+    c.add_argument("--no-plot", action="store_true", help="skip the figures and report.md")
+    c.set_defaults(func=_cmd_check)
+
+    pt = sub.add_parser("plot", help="figures (PNG) and report.md of a run, from DIR/mission.mcap")
+    pt.add_argument("dir", metavar="DIR", help="a run's output directory")
+    pt.set_defaults(func=_cmd_plot)
 
     mo = sub.add_parser("monitor", help="follow a run on a running router and write DIR/summary.json")
     mo.add_argument("--scenario", required=True, help="the scenario the system is running")
@@ -118,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--out", metavar="DIR", help="output directory (default runs/<scenario name>)")
     mo.add_argument("--seed", type=int, help="the seed override the system runs with, if any")
     mo.add_argument("--vehicle", default="minerva", help="vehicle id in key expressions (default minerva)")
+    mo.add_argument("--no-plot", action="store_true", help="skip the figures and report.md")
     mo.set_defaults(func=_cmd_monitor)
 
     ro = sub.add_parser("router", help="a zenoh router in a Python process (no zenohd needed)")

@@ -4,12 +4,16 @@ pairs; the runner does the zenoh side."""
 from __future__ import annotations
 
 import math
+import re
 import threading
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from common.messages import (
+    PUBLISHED_EVENT,
     Ack,
     BatteryState,
     Clock,
@@ -21,11 +25,17 @@ from common.messages import (
     TargetDetection,
     TetherTension,
 )
-from common.scenario import Scenario
-from services.vslam_obstacles.feed import surface_distance
+from common.scenario import Obstacle, Scenario
+from services.vslam_obstacles.feed import obstacle_from_event
 
 #: Verdandi's event kinds that go into the summary's ``sim_events``.
 SIM_EVENT_KINDS = ("event_applied", "event_ended", "event_triggered", "event_rejected", "battery_empty")
+
+
+def plan_steps(text: str) -> list[str]:
+    """A plan event's message as its steps: "(launch rov) (descent rov v1 v2)" -> two steps."""
+    steps = re.findall(r"\([^()]*\)", text)
+    return steps or text.split()
 
 
 @dataclass
@@ -34,6 +44,11 @@ class MissionMonitor:
     messages: Counter[str] = field(default_factory=Counter)
     decode_errors: dict[str, int] = field(default_factory=dict)
     plan: list[str] | None = None
+    plans: list[dict[str, Any]] = field(default_factory=list)
+    published: dict[str, dict[str, int]] = field(default_factory=dict)
+    new_obstacles: dict[int, tuple[Obstacle, float]] = field(default_factory=dict)
+    track: list[tuple[float, float, float, float]] = field(default_factory=list)
+    false_detections: int = 0
     actions: list[dict[str, Any]] = field(default_factory=list)
     replans: list[dict[str, Any]] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
@@ -43,7 +58,6 @@ class MissionMonitor:
     max_tension: float | None = None
     battery: BatteryState | None = None
     detections: Counter[str] = field(default_factory=Counter)
-    min_clearance: float = math.inf
     max_speed: float = 0.0
     last_truth: GroundTruth | None = None
     last_status: MissionStatus | None = None
@@ -84,6 +98,8 @@ class MissionMonitor:
             elif isinstance(msg, ObstacleReport):
                 if msg.detected and msg.obstacle_id is not None:
                     self.obstacles_detected.add(msg.obstacle_id)
+                elif msg.detected and msg.spurious:
+                    self.false_detections += 1
             elif isinstance(msg, Ack):
                 self.decode_errors[msg.service] = msg.decode_errors
             elif isinstance(msg, Event):
@@ -99,12 +115,34 @@ class MissionMonitor:
     def _truth(self, m: GroundTruth) -> None:
         self.last_truth = m
         self.max_speed = max(self.max_speed, m.speed)
-        for o in self.scenario.world.obstacles:
-            self.min_clearance = min(self.min_clearance, surface_distance(m, o))
+        self.track.append((m.t_s, m.north, m.east, m.depth))
+
+    def min_clearance(self) -> float | None:
+        """Closest approach of the true centre to any obstacle's surface, each obstacle counted from when
+        it exists (new_obstacle events); computed at the end, so arrival order does not matter."""
+        if not self.track:
+            return None
+        tr = np.asarray(sorted(self.track))
+        best = math.inf
+        obstacles = [(o, 0.0) for o in self.scenario.world.obstacles] + list(self.new_obstacles.values())
+        for o, since in obstacles:
+            rows = tr[tr[:, 0] + 1e-9 >= since]
+            if len(rows):
+                d = np.sqrt(((rows[:, 1:] - (o.north, o.east, o.depth)) ** 2).sum(axis=1)) - o.diameter / 2.0
+                best = min(best, float(d.min()))
+        return best if math.isfinite(best) else None
 
     def _event(self, e: Event) -> None:
+        if e.kind == PUBLISHED_EVENT:  # a service's final publish counts, for the recording check
+            self.published[e.source] = {k: int(v) for k, v in e.data.items() if isinstance(v, int)}
+            return
         self.events.append({"t_s": e.t_s, "source": e.source, "kind": e.kind, "message": e.message, **e.data})
-        if e.kind == "action_started":
+        if e.kind == "plan":
+            entry = {"t_s": e.t_s, "steps": plan_steps(e.message), **e.data}
+            self.plans.append(entry)
+            if e.data.get("reason", "initial") != "initial":
+                self.replans.append({"t_s": e.t_s, **e.data, "steps": entry["steps"]})
+        elif e.kind == "action_started":
             self.actions.append(
                 {"name": e.data.get("action"), "layer": e.data.get("layer"), "start_s": e.t_s, "end_s": None}
             )
@@ -119,6 +157,9 @@ class MissionMonitor:
             self.replans.append({"t_s": e.t_s, "reason": e.message})
         elif e.source == "verdandi" and e.kind in SIM_EVENT_KINDS:
             self.sim_events.append({"t_s": e.t_s, "kind": e.kind, "message": e.message, **e.data})
+            o = obstacle_from_event(e.data) if e.kind == "event_applied" else None
+            if o is not None:
+                self.new_obstacles[o.id] = (o, e.t_s)
         elif e.kind == "collision":
             self.collisions.append(
                 {
@@ -153,6 +194,7 @@ class MissionMonitor:
                 else None
             )
             errors = dict(sorted({**self.decode_errors, **(extra_errors or {})}.items()))
+            clearance = self.min_clearance()
             return {
                 "scenario": self.scenario.name,
                 "seed": self.scenario.seed,
@@ -164,10 +206,12 @@ class MissionMonitor:
                 "startup_s": round(startup_s, 3),
                 "real_time_factor": round(self.sim_time / stepping, 2) if stepping else None,
                 "plan": self.plan or [],
+                "plans": self.plans,
                 "actions": self.actions,
                 "replans": self.replans,
                 "obstacles_detected": sorted(self.obstacles_detected),
-                "min_clearance_m": round(self.min_clearance, 4) if math.isfinite(self.min_clearance) else None,
+                "false_detections": self.false_detections,
+                "min_clearance_m": round(clearance, 4) if clearance is not None else None,
                 "sim_events": sorted(self.sim_events, key=lambda x: (x["t_s"], str(x.get("event")), x["kind"])),
                 "max_tether_tension_n": round(self.max_tension, 1) if self.max_tension is not None else None,
                 "final_battery_soc": round(self.battery.soc, 4) if self.battery else None,
@@ -184,6 +228,14 @@ class MissionMonitor:
                 "messages": dict(sorted(self.messages.items())),
                 "decode_errors": errors,
             }
+
+    def published_counts(self) -> dict[str, int]:
+        """Samples per key from the services' final ``published`` reports (Node.report_published)."""
+        with self.lock:
+            out: dict[str, int] = {}
+            for counts in self.published.values():
+                out.update(counts)
+            return out
 
     def progress(self) -> str:
         with self.lock:

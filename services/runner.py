@@ -1,6 +1,8 @@
 """`rov run`: one command, a whole mission on one machine. Starts a router (unless --connect names
-one) and the four services as separate processes, shows progress, stops everything cleanly and writes
-DIR/summary.json. Exit code: 0 mission completed, 1 not completed, 2 bad input."""
+one) and the four services as separate processes, shows progress, records every sample into
+DIR/mission.mcap, stops everything cleanly and writes DIR/summary.json (with the scenario's expectations
+evaluated), the figures and DIR/report.md. Exit code: 0 mission completed, 1 not completed, 2 bad input.
+`rov check` runs several scenarios and exits 0 only when every expectation holds."""
 
 from __future__ import annotations
 
@@ -20,11 +22,16 @@ from typing import IO
 
 import zenoh
 
-from common.codec import DecodeError, decode
-from common.messages import model_for_key
+from common.expect import describe, evaluate
+from common.messages import SERVICES, Message, model_for_key
 from common.scenario import Scenario, ScenarioError, load_scenario
 from common.session import ALIVE, make_config
 from services.monitor import MissionMonitor
+from services.recorder import Recorder, compare_counts
+
+LOG_NAME = "mission.mcap"
+#: the resolved scenario (seed override applied), stored in the log for `rov plot`
+SCENARIO_ATTACHMENT = "scenario.json"
 
 SERVICE_MODULES = {
     "verdandi": "services.verdandi_sim",
@@ -96,21 +103,77 @@ def _quiesce(monitor: MissionMonitor, quiet_s: float = 0.3, max_s: float = 3.0) 
         time.sleep(quiet_s)
 
 
-def attach_monitor(session: zenoh.Session, vehicle: str, monitor: MissionMonitor) -> zenoh.Subscriber:
-    """Count and fold every sample on rov/<vehicle>/** into ``monitor``."""
+def monitor_consumer(monitor: MissionMonitor, vehicle: str) -> Callable[[str, Message | None, float], None]:
+    """The recorder's consumer: fold this vehicle's decoded samples into ``monitor``."""
+    prefix = f"rov/{vehicle}/"
+
+    def consume(key: str, msg: Message | None, wall: float) -> None:
+        if not key.startswith(prefix):
+            return
+        monitor.count(key)
+        if msg is None:
+            if model_for_key(key) is not None:
+                monitor.bad_payload("monitor")
+            return
+        monitor.feed(msg, wall)
+
+    return consume
+
+
+#: GIL switch interval while recording: zenoh's receive thread must get the GIL quickly while the writer
+#: thread works, or the router holds the publishers back (congestion control BLOCK) and the run slows down
+SWITCH_INTERVAL_S = 0.0002
+
+
+def attach_recorder(session: zenoh.Session, recorder: Recorder) -> zenoh.Subscriber:
+    """Every sample on rov/** into ``recorder``; the callback only queues (it must never block zenoh)."""
+    sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
 
     def on_sample(sample: zenoh.Sample) -> None:
-        ke = str(sample.key_expr)
-        monitor.count(ke)
-        model = model_for_key(ke)
-        if model is None:
-            return
-        try:
-            monitor.feed(decode(sample.payload.to_bytes(), model, ke), time.monotonic())
-        except DecodeError:
-            monitor.bad_payload("monitor")
+        recorder.submit(str(sample.key_expr), sample.payload.to_bytes())
 
-    return session.declare_subscriber(f"rov/{vehicle}/**", on_sample)
+    return session.declare_subscriber("rov/**", on_sample)
+
+
+def _await_reports(monitor: MissionMonitor, recorder: Recorder, timeout_s: float = 5.0) -> None:
+    """Wait for every service's final publish counts, then until the recorder has written that many
+    samples of every key (zenoh orders per key only, so the report can overtake the data)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with monitor.lock:
+            if all(s in monitor.published for s in SERVICES):
+                break
+        time.sleep(0.05)
+    recorder.wait_for(monitor.published_counts(), max(0.5, deadline - time.monotonic()))
+
+
+def recording_summary(monitor: MissionMonitor, stats: dict[str, object]) -> dict[str, object]:
+    """The summary's ``recording``: published vs recorded per topic, and which services reported."""
+    recorded: dict[str, int] = stats["recorded"]  # type: ignore[assignment]
+    cmp = compare_counts(monitor.published_counts(), recorded)
+    with monitor.lock:
+        reported = sorted(monitor.published)
+    return {
+        "path": LOG_NAME,
+        "samples": sum(recorded.values()),
+        "undecodable": stats["undecodable"],
+        "services_reported": reported,
+        **cmp,
+    }
+
+
+def render_outputs(out: Path, say: Callable[..., None]) -> None:
+    """Figures and report.md from the log; a failure here is reported, never fatal."""
+    try:
+        from services.plot import load_run, plot_run
+        from services.report import write_report
+
+        log = load_run(out)
+        figures = plot_run(out, log)
+        report = write_report(out, figures, log)
+        say(f"figures {', '.join(str(f.name) for f in figures)}; report {report}")
+    except Exception as exc:
+        say(f"could not render figures or the report: {type(exc).__name__}: {exc}")
 
 
 def _finish(
@@ -123,6 +186,7 @@ def _finish(
         summary["end_state"], summary["completed"] = "failed", False
         summary["end_reason"] = f"aborted: {aborted}"
     summary.update(extra)
+    summary["expectations"] = evaluate(monitor.scenario.expect, summary)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     rtf = summary["real_time_factor"]
@@ -132,6 +196,18 @@ def _finish(
         f"wall {summary['wall_time_s']} s{f', {rtf}x real time' if rtf else ''}; "
         f"final position error {summary['final_position_error_m']} m; summary {out / 'summary.json'}"
     )
+    rec = summary.get("recording")
+    if isinstance(rec, dict):
+        bad = [k for k, t in rec["topics"].items() if not t["match"]]
+        say(
+            f"log {out / LOG_NAME}: {rec['samples']} samples; published = recorded on every topic"
+            if rec["all_match"]
+            else f"log {out / LOG_NAME}: {rec['samples']} samples; published != recorded on {', '.join(bad) or '-'}"
+        )
+    for r in summary["expectations"]:
+        say("expect " + describe(r))
+    if monitor.scenario.expect is None:
+        say("no expect: block in the scenario")
     return summary
 
 
@@ -161,6 +237,7 @@ def watch_mission(
     seed: int | None = None,
     vehicle: str = "minerva",
     quiet: bool = False,
+    plot: bool = True,
 ) -> int:
     """`rov monitor`: attach to a running system, follow one run, write its summary. Declares the
     liveliness token rov/<vehicle>/monitor/alive once subscribed, so Verdandi can wait for it
@@ -180,8 +257,11 @@ def watch_mission(
         print(f"error: cannot reach the zenoh router at {connect}: {exc}", file=sys.stderr)
         signals.restore()
         return 1
+    out = Path(out_dir)
+    recorder = Recorder(out / LOG_NAME, monitor_consumer(monitor, vehicle))
+    recorder.attach(SCENARIO_ATTACHMENT, "application/json", scenario.model_dump_json().encode())
     try:
-        sub = attach_monitor(session, vehicle, monitor)
+        sub = attach_recorder(session, recorder)
         token = session.liveliness().declare_token(ALIVE.format(vehicle=vehicle, service="monitor"))
         say(f"rov monitor: following {scenario.name} on {connect}")
         last = 0.0
@@ -192,9 +272,15 @@ def watch_mission(
         _quiesce(monitor)
         token.undeclare()
         sub.undeclare()
-        summary = _finish(monitor, Path(out_dir), t_start, "interrupted" if signals.hit.is_set() else None, say)
+        # the services keep running here, so their final publish counts are usually not in yet
+        rec = recording_summary(monitor, recorder.close())
+        aborted = "interrupted" if signals.hit.is_set() else None
+        summary = _finish(monitor, out, t_start, aborted, say, recording=rec)
+        if plot:
+            render_outputs(out, say)
         return 0 if summary["completed"] else 1
     finally:
+        recorder.close()
         session.close()
         signals.restore()
 
@@ -208,6 +294,7 @@ def run_mission(
     vehicle: str = "minerva",
     quiet: bool = False,
     wall_timeout_s: float | None = None,
+    plot: bool = True,
 ) -> tuple[int, dict[str, object] | None]:
     """Run one mission; return (exit code, summary)."""
     say = (lambda *_a: None) if quiet else (lambda *a: print(*a, flush=True))
@@ -232,12 +319,14 @@ def run_mission(
     say(f"rov run: scenario {scenario.name} (seed {scenario.seed}), router {endpoint}, output {out}")
     session: zenoh.Session | None = None
     monitor = MissionMonitor(scenario)
+    recorder = Recorder(out / LOG_NAME, monitor_consumer(monitor, vehicle))
+    recorder.attach(SCENARIO_ATTACHMENT, "application/json", scenario.model_dump_json().encode())
     code = 1
     summary: dict[str, object] | None = None
     signals = _Signals(monitor)
     try:
         session = _open_client(endpoint, 10.0)
-        sub = attach_monitor(session, vehicle, monitor)
+        sub = attach_recorder(session, recorder)
         common = ["--connect", endpoint, "--vehicle", vehicle]
         seed_args = ["--seed", str(seed)] if seed is not None else []
         for name, module in SERVICE_MODULES.items():
@@ -268,18 +357,60 @@ def run_mission(
         _quiesce(monitor)  # the last events of the final step may still be on their way
         if signals.hit.is_set():
             aborted = aborted or "interrupted"
-        codes = _stop(procs)
+        codes = _stop(procs)  # each service's last sample is its publish counts (Node.close)
+        _await_reports(monitor, recorder)
         sub.undeclare()
-        summary = _finish(monitor, out, t_start, aborted, lambda *a: say("rov run:", *a), exit_codes=codes)
+        rec = recording_summary(monitor, recorder.close())
+        tell = lambda *a: say("rov run:", *a)  # noqa: E731
+        summary = _finish(monitor, out, t_start, aborted, tell, exit_codes=codes, recording=rec)
+        if plot:
+            render_outputs(out, tell)
         code = 0 if summary["completed"] else 1
     except zenoh.ZError as exc:
         print(f"error: cannot reach the zenoh router at {endpoint}: {exc}", file=sys.stderr)
         code = 1
     finally:
         _stop(procs)
+        recorder.close()
         if session is not None:
             session.close()
         if router is not None:
             _stop([router])
         signals.restore()
     return code, summary
+
+
+def check_scenarios(
+    paths: list[str], out_root: str, seed: int | None = None, plot: bool = True, quiet: bool = False
+) -> int:
+    """`rov check`: run each scenario and judge its expectations. Every file is validated before the
+    first run (exit 2 if any is bad). Exit 0 only if every expectation of every scenario passed; a
+    scenario without an ``expect:`` block passes with a warning (it states nothing to check)."""
+    say = (lambda *_a: None) if quiet else (lambda *a: print(*a, flush=True))
+    bad = False
+    for p in paths:
+        try:
+            load_scenario(p, seed)
+        except ScenarioError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            bad = True
+    if bad:
+        return 2
+    verdicts: list[tuple[str, str]] = []
+    for p in paths:
+        code, summary = run_mission(p, str(Path(out_root) / Path(p).stem), seed=seed, quiet=quiet, plot=plot)
+        if summary is None:
+            verdicts.append((p, f"FAIL (rov run exit {code}, no summary)"))
+            continue
+        results: list[dict[str, object]] = summary.get("expectations") or []  # type: ignore[assignment]
+        failed = [str(r["name"]) for r in results if not r["passed"]]
+        if not results:
+            verdicts.append((p, "PASS (warning: no expect: block, nothing checked)"))
+        elif failed:
+            verdicts.append((p, f"FAIL ({len(failed)} of {len(results)}: {', '.join(failed)})"))
+        else:
+            verdicts.append((p, f"PASS ({len(results)} expectations)"))
+    say("rov check:")
+    for p, v in verdicts:
+        say(f"  {v.split(' ', 1)[0]:<4} {p}  {v.split(' ', 1)[1] if ' ' in v else ''}")
+    return 0 if all(v.startswith("PASS") for _, v in verdicts) else 1

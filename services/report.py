@@ -1,0 +1,99 @@
+"""DIR/report.md: a run in one readable page. The plans (with the planner's statistics), the action
+timeline with the layer that owned each stretch (from Frigg's status), the replans with their reasons,
+the expectations, published vs recorded counts, and the figures. Built from summary.json and the log."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from services.plot import PlotError, RunLog, load_run
+
+
+def stretches(log: RunLog) -> list[dict[str, Any]]:
+    """Consecutive steps with the same (action, layer) as one row: who drove the vehicle when."""
+    out: list[dict[str, Any]] = []
+    for t, state, action, layer in log.status:
+        if out and out[-1]["action"] == action and out[-1]["layer"] == layer and out[-1]["state"] == state:
+            out[-1]["end_s"] = t
+        else:
+            if out:
+                out[-1]["end_s"] = t
+            out.append({"start_s": t, "end_s": t, "action": action, "layer": layer, "state": state})
+    return out
+
+
+def _fmt(x: Any) -> str:
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    if isinstance(x, dict):
+        return ", ".join(f"{k} {_fmt(v)}" for k, v in x.items())
+    if isinstance(x, list):
+        return "[" + ", ".join(_fmt(v) for v in x) + "]"
+    return str(x)
+
+
+def render(summary: dict[str, Any], log: RunLog, figures: list[Path]) -> str:
+    s = summary
+    lines = [
+        f"# Run report: {s.get('scenario')}",
+        "",
+        f"- outcome: **{s.get('end_state')}** ({s.get('end_reason')}), seed {s.get('seed')}",
+        f"- simulated {s.get('sim_time_s')} s in {s.get('wall_time_s')} s wall"
+        + (f" ({s['real_time_factor']}x real time)" if s.get("real_time_factor") else ""),
+        f"- final position error {s.get('final_position_error_m')} m; max speed {s.get('max_speed_mps')} m/s; "
+        f"collisions {s.get('collisions')}; min clearance {s.get('min_clearance_m')} m",
+        f"- obstacles detected {s.get('obstacles_detected')}; false detections {s.get('false_detections', 0)}",
+    ]
+    rec = s.get("recording")
+    if isinstance(rec, dict):
+        verdict = "published = recorded on every topic" if rec.get("all_match") else "**published != recorded**"
+        lines.append(f"- log `{rec.get('path')}`: {rec.get('samples')} samples, {verdict}")
+    lines += ["", "## Expectations", ""]
+    exps = s.get("expectations") or []
+    if exps:
+        lines += ["| expectation | expected | actual | |", "|---|---|---|---|"]
+        lines += [
+            f"| `{r['name']}` | {_fmt(r['expected'])} | {_fmt(r['actual'])} | {'pass' if r['passed'] else '**FAIL**'} |"
+            for r in exps
+        ]
+    else:
+        lines.append("The scenario has no `expect:` block.")
+    lines += ["", "## Plans", ""]
+    for p in s.get("plans") or []:
+        stats = ", ".join(f"{k} {p[k]}" for k in ("method", "layer", "expanded", "generated", "length") if k in p)
+        lines.append(f"- t = {p.get('t_s', 0):.1f} s, reason `{p.get('reason')}` ({stats}): {' '.join(p['steps'])}")
+    if not s.get("plans"):
+        lines.append(f"- {' '.join(s.get('plan') or []) or 'no plan on record'}")
+    lines += ["", "## Action timeline", "", "| from [s] | to [s] | action | layer | state |", "|---|---|---|---|---|"]
+    lines += [
+        f"| {r['start_s']:.1f} | {r['end_s']:.1f} | {r['action']} | {r['layer']} | {r['state']} |"
+        for r in stretches(log)
+    ]
+    lines += ["", "## Replans", ""]
+    lines += [f"- t = {r.get('t_s', 0):.1f} s: `{r.get('reason')}`" for r in s.get("replans") or []] or ["None."]
+    sim = s.get("sim_events") or []
+    if sim:
+        lines += ["", "## Simulator events", ""]
+        lines += [f"- t = {e['t_s']:.1f} s {e['kind']}: {e.get('message', '')}" for e in sim]
+    lines += ["", "## Figures", ""]
+    lines += [f"![{f.stem}]({f.name})" for f in figures]
+    if isinstance(rec, dict):
+        lines += ["", "## Recording", "", "| topic | published | recorded |", "|---|---|---|"]
+        lines += [
+            f"| `{k}` | {t['published']} | {t['recorded']}{'' if t['match'] else ' **≠**'} |"
+            for k, t in rec.get("topics", {}).items()
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(directory: Path, figures: list[Path], log: RunLog | None = None) -> Path:
+    directory = Path(directory)
+    try:
+        summary = json.loads((directory / "summary.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise PlotError(f"{directory / 'summary.json'}: cannot read the summary: {exc}") from None
+    path = directory / "report.md"
+    path.write_text(render(summary, log or load_run(directory), figures))
+    return path

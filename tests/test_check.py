@@ -1,0 +1,79 @@
+"""`rov check` through a real router on transit_demo: expectations judged, the log lossless (published =
+recorded on every topic), figures and report written; and the verdict logic on its own."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+import services.runner as runner
+from tests.conftest import ROOT, TRANSIT_DEMO
+
+
+def rov(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, cwd=ROOT, timeout=timeout
+    )
+
+
+@pytest.mark.integration
+def test_rov_check_on_transit_demo_and_a_failing_copy(tmp_path):
+    failing = tmp_path / "transit_strict.yaml"
+    failing.write_text(
+        TRANSIT_DEMO.read_text()
+        .replace("name: transit_demo", "name: transit_strict")
+        .replace("final_position_error_m: {le: 1.0}", "final_position_error_m: {lt: 0.0001}")
+    )
+    out = tmp_path / "runs"
+    p = rov("check", str(TRANSIT_DEMO), str(failing), "--out-root", str(out))
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert f"PASS {TRANSIT_DEMO}" in p.stdout and f"FAIL {failing}" in p.stdout
+
+    s = json.loads((out / "transit_demo" / "summary.json").read_text())
+    assert s["completed"] and s["expectations"] and all(r["passed"] for r in s["expectations"])
+    names = [r["name"] for r in s["expectations"]]
+    assert names[:2] == ["completed", "end_state"] and "final_position_error_m" in names
+    rec = s["recording"]
+    assert rec["all_match"] is True and rec["services_reported"] == ["frigg", "njord", "verdandi", "vslam"]
+    for topic, t in rec["topics"].items():
+        assert t["published"] == t["recorded"] > 0, topic
+    assert rec["samples"] == sum(t["recorded"] for t in rec["topics"].values())
+    assert rec["topics"]["rov/minerva/verdandi/clock"]["recorded"] == s["messages"]["rov/minerva/verdandi/clock"]
+    d = out / "transit_demo"
+    assert (d / "mission.mcap").stat().st_size > 10_000
+    for f in ("trajectory_ne.png", "trajectory_3d.png", "states.png"):
+        assert (d / f).read_bytes()[:4] == b"\x89PNG", f
+    report = (d / "report.md").read_text()
+    assert "## Action timeline" in report and "| Transit | deliberative |" in report
+
+    strict = json.loads((out / "transit_strict" / "summary.json").read_text())
+    (bad,) = [r for r in strict["expectations"] if not r["passed"]]
+    assert bad["name"] == "final_position_error_m" and bad["expected"] == {"lt": 0.0001}
+
+
+def test_rov_check_bad_expectation_is_bad_input_before_any_run(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(TRANSIT_DEMO.read_text().replace("  collisions: 0", "  colisions: 0"))
+    p = rov("check", str(TRANSIT_DEMO), str(bad), "--out-root", str(tmp_path / "runs"), timeout=60)
+    assert p.returncode == 2
+    assert "expect.colisions: unknown expectation 'colisions'" in p.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_verdicts(monkeypatch, tmp_path, capsys):
+    results = {
+        "pass.yaml": (0, {"expectations": [{"name": "completed", "passed": True}]}),
+        "none.yaml": (0, {"expectations": []}),
+        "fail.yaml": (1, {"expectations": [{"name": "collisions", "passed": False}]}),
+        "crash.yaml": (1, None),
+    }
+    monkeypatch.setattr(runner, "load_scenario", lambda *_a: None)
+    monkeypatch.setattr(runner, "run_mission", lambda p, *_a, **_k: results[p])
+    assert runner.check_scenarios(["pass.yaml", "none.yaml"], str(tmp_path)) == 0
+    assert "warning: no expect: block" in capsys.readouterr().out
+    assert runner.check_scenarios(["pass.yaml", "fail.yaml"], str(tmp_path)) == 1
+    assert "FAIL fail.yaml  (1 of 1: collisions)" in capsys.readouterr().out
+    assert runner.check_scenarios(["crash.yaml"], str(tmp_path)) == 1
