@@ -10,8 +10,9 @@ a backward relevance pass then drops operators and effects that cannot matter fo
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from functools import reduce
 from itertools import product
-from operator import itemgetter
+from operator import attrgetter, itemgetter, or_
 
 from services.frigg_autonomy.planner.pddl_io import Atom, Domain, Equality, Problem
 from services.frigg_autonomy.planner.task import Operator, Task, bits
@@ -140,21 +141,29 @@ def _enumerate(schemas: list[_Schema], type_objs: dict[str, list[str]], statics:
         pos_fns, neg_fns = s.static_fns
         at = {v: i for i, v in enumerate(s.vars)}
         eqs = [(at.get(e.left, -1), e.left, at.get(e.right, -1), e.right, e.positive) for e in s.eqs]
+        inst = s.inst
+        if not (pos_fns or neg_fns or eqs):  # nothing to check (e.g. blocks): no per-binding tests at all
+            cands += [(s, b, inst(b)) for b in product(*doms)]
+            continue
         for b in product(*doms):
-            if any(f(b) not in static_facts for f in pos_fns) or any(f(b) in static_facts for f in neg_fns):
+            if pos_fns and any(f(b) not in static_facts for f in pos_fns):
                 continue
-            if any(((b[i] if i >= 0 else x) == (b[j] if j >= 0 else y)) != pos for i, x, j, y, pos in eqs):
+            if neg_fns and any(f(b) in static_facts for f in neg_fns):
                 continue
-            cands.append((s, b, s.inst(b)))
+            if eqs and any(((b[i] if i >= 0 else x) == (b[j] if j >= 0 else y)) != pos for i, x, j, y, pos in eqs):
+                continue
+            cands.append((s, b, inst(b)))
     reached = reach.all  # only the fact set is needed from here on, not the join indexes
+    covers = reached.issuperset
     todo = cands
     out = []
     while True:
         left = []
         for c in todo:
-            if all(f in reached for f in c[2][0]):
+            facts = c[2]
+            if covers(facts[0]):
                 out.append(c)
-                reached.update(c[2][2])
+                reached.update(facts[2])
             else:
                 left.append(c)
         if len(left) == len(todo):
@@ -313,74 +322,72 @@ def _to_task(problem: Problem, fluent: set[str], grounded, reach: _Store, static
 
     # number the reachable facts (sorted as tuples: deterministic, no string formatting needed)
     facts_all = sorted(reach.all)
-    idx = {f: 1 << i for i, f in enumerate(facts_all)}
-    get = idx.get
+    n = len(facts_all)
+    bit = {f: 1 << i for i, f in enumerate(facts_all)}
+    bit_of = bit.__getitem__
 
     def m(fs: list[Fact]) -> int:
-        if not fs:
-            return 0
+        """Mask of the reachable facts of ``fs`` (a negative condition or a delete on a never-true fact
+        changes nothing: dropped)."""
         out = 0
         for f in fs:
-            bit = get(f)
-            if bit is not None:  # a negative condition on a never-true fact always holds: drop it
-                out |= bit
+            b = bit.get(f)
+            if b is not None:
+                out |= b
         return out
 
+    # Preconditions and adds are reachable by construction: their masks are C-level reductions.
     rows = []
     for s, b, (pre, neg, add, dele) in grounded:
-        am = m(add)
-        rows.append((s, b, m(pre), m(neg), am, m(dele) & ~am))  # STRIPS: add wins over delete
+        am = reduce(or_, map(bit_of, add), 0)
+        try:
+            dm = reduce(or_, map(bit_of, dele), 0) & ~am  # STRIPS: add wins over delete
+        except KeyError:
+            dm = m(dele) & ~am
+        rows.append((s, b, reduce(or_, map(bit_of, pre), 0), m(neg) if neg else 0, am, dm))
 
     # backward relevance from the goal: an operator matters if it adds or deletes a relevant fact, and
-    # then its conditions are relevant too; on bit sets each pass is cheap
+    # then its conditions are relevant too; each pass only looks at the operators not yet used
     rel = m(goal_pos) | m(goal_neg)
-    used = [False] * len(rows)
-    changed = True
-    while changed:
-        changed = False
-        for k, (_, _, pm, nm, am, dm) in enumerate(rows):
-            if not used[k] and (am | dm) & rel:
-                used[k] = True
-                if (pm | nm) & ~rel:
-                    rel |= pm | nm
-                    changed = True
+    left = list(range(len(rows)))
+    while True:
+        grow = rel
+        rest = []
+        for k in left:
+            row = rows[k]
+            if (row[4] | row[5]) & grow:
+                grow |= row[2] | row[3]
+            else:
+                rest.append(k)
+        done = grow == rel
+        rel, left = grow, rest
+        if done:
+            break
+    unused = set(left)
 
     # renumber the relevant facts densely (nothing to do when every reachable fact is relevant)
     keep = bits(rel)
-    remap = {old: new for new, old in enumerate(keep)}
-    identity = len(keep) == len(facts_all)
+    identity = len(keep) == n
+    remap = [0] * n
+    for new, old in enumerate(keep):
+        remap[old] = 1 << new
+    re_of = remap.__getitem__
 
-    def dense(mask: int) -> tuple[int, ...]:
-        return tuple(bits(mask)) if identity else tuple(remap[i] for i in bits(mask & rel))
-
-    def mk(ids: tuple[int, ...]) -> int:
-        out = 0
-        for i in ids:
-            out |= 1 << i
-        return out
+    def dense(mask: int) -> int:
+        return mask if identity else reduce(or_, map(re_of, bits(mask & rel)), 0)
 
     ops = []
     for k, (s, b, pm, nm, am, dm) in enumerate(rows):
-        if not used[k]:
+        if k in unused:
             continue
         am, dm = am & rel, dm & rel
         if not dm and not am & ~pm:  # an operator that changes nothing is never worth applying
             continue
-        pl, al = dense(pm), dense(am)
-        name = f"({' '.join((s.a.name, *b))})"
-        if identity:
-            ops.append(Operator(name, pm, nm, am, dm, 1, pl, al))
-        else:
-            ops.append(Operator(name, mk(pl), mk(dense(nm)), mk(al), mk(dense(dm)), 1, pl, al))
-    ops.sort(key=lambda op: op.name)
-    init = mk(dense(m([(x.predicate, x.args) for x in problem.init])))
+        ops.append(Operator(f"({' '.join((s.a.name, *b))})", dense(pm), dense(nm), dense(am), dense(dm)))
+    ops.sort(key=attrgetter("name"))
+    init = dense(m([(x.predicate, x.args) for x in problem.init]) & rel)
     return Task(
-        problem.name,
-        [_fmt(facts_all[i]) for i in keep],
-        init,
-        mk(dense(m(goal_pos))),
-        ops,
-        goal_neg=mk(dense(m(goal_neg))),
+        problem.name, [_fmt(facts_all[i]) for i in keep], init, dense(m(goal_pos)), ops, goal_neg=dense(m(goal_neg))
     )
 
 

@@ -153,6 +153,9 @@ def ehc(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
     plan: list[str] = []
     if hs == INF:
         return SearchResult(False, [], 0, 0, 1, "proven unsolvable" if h.admissible else "dead end")
+    # States recur across episodes (each breadth-first search starts afresh): their h is computed once.
+    h_of: dict[int, float] = {s: hs}
+    h_get = h_of.get
     while not (hs == 0 and s & goal == goal and not s & gneg):
         found: tuple[int, float] | None = None
         parent: dict[int, tuple[int, Operator] | None] = {s: None}
@@ -171,8 +174,10 @@ def ehc(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
                 if t in parent:
                     continue
                 parent[t] = (u, op)
-                ht = h(t)
-                evaluated += 1
+                ht = h_get(t)
+                if ht is None:
+                    ht = h_of[t] = h(t)
+                    evaluated += 1
                 if ht == INF:
                     continue
                 if ht < hs or (ht == 0 and t & goal == goal and not t & gneg):
