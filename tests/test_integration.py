@@ -147,7 +147,9 @@ def test_transit_demo_lockstep_completes_and_is_deterministic(tmp_path):
 
 
 def test_realtime_mode_through_a_running_router(router_endpoint, tmp_path):
-    code, s = rov_run(tmp_path / "rt", "--realtime", "30", "--connect", router_endpoint)
+    # 10x leaves the services headroom on a 2-core machine (lockstep runs at ~30-40x), so the pacing, not
+    # the machine's load, sets the speed.
+    code, s = rov_run(tmp_path / "rt", "--realtime", "10", "--connect", router_endpoint)
     assert code == 0 and s["completed"], s
     assert s["final_position_error_m"] <= 1.0
-    assert 15 <= s["real_time_factor"] <= 31  # paced by the wall clock, not by the services
+    assert 7 <= s["real_time_factor"] <= 10.5  # paced by the wall clock, not by the services

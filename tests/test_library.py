@@ -1,0 +1,45 @@
+"""The scenario library (issue 7): every experiment in scenarios/ runs through a real router in lockstep
+and meets its own expect: block; its log is lossless and its figures are real images. A new scenario file
+is covered by adding it to the directory."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common.scenario import load_scenario
+from tests.conftest import ROOT
+
+LIBRARY = sorted(p for p in (ROOT / "scenarios").glob("*.yaml") if not p.name.startswith("_"))
+
+
+def test_every_library_scenario_states_its_expectations():
+    assert LIBRARY, "no scenarios"
+    for p in LIBRARY:
+        assert load_scenario(p).expect is not None, f"{p.name} has no expect: block"
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("path", LIBRARY, ids=lambda p: p.stem)
+def test_library_scenario_meets_its_expectations(path: Path, tmp_path: Path):
+    out = tmp_path / "runs"
+    p = subprocess.run(
+        [sys.executable, "-m", "services.cli", "check", str(path), "--out-root", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
+    )
+    name = load_scenario(path).name
+    d = out / name
+    s = json.loads((d / "summary.json").read_text())
+    failed = [r for r in s["expectations"] if not r["passed"]]
+    assert p.returncode == 0 and not failed, f"{failed}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    assert s["recording"]["all_match"] is True, s["recording"]
+    for f in ("trajectory_ne.png", "trajectory_3d.png", "states.png"):
+        assert (d / f).read_bytes()[:4] == b"\x89PNG", f
+    assert (d / "report.md").read_text().startswith("# Run report")
