@@ -7,6 +7,7 @@ comparisons (``min_clearance_m: {gt: 0.5}``; several in one mapping all apply). 
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, Literal
@@ -62,6 +63,19 @@ class Compare(BaseModel):
         return ops["eq"] if list(ops) == ["eq"] else ops
 
 
+class NearPoint(BaseModel):
+    """A place the run must end near: ``north``, ``east``, ``depth`` and the allowed distance ``within_m``."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    north: float
+    east: float
+    depth: float
+    within_m: float = Field(gt=0.0)
+
+    def shown(self) -> dict[str, float | int]:
+        return {k: int(v) if float(v).is_integer() else v for k, v in self.model_dump().items()}
+
+
 class Expectations(BaseModel):
     """The ``expect:`` block. Unknown names are kept here (extra="allow") so :func:`problems` can report
     each at its own YAML line; a scenario that has any does not load."""
@@ -77,6 +91,9 @@ class Expectations(BaseModel):
     actions_include: list[str] | None = Field(None, description="these actions started, in this order")
     replans_include: list[str] | None = Field(None, description="replans with these reasons happened")
     max_speed_mps: Compare | None = Field(None, description="highest speed over ground, m/s")
+    final_position_near: NearPoint | None = Field(
+        None, description="the true final position is within within_m of this point (e.g. where a backtrack ends)"
+    )
 
 
 Check = Callable[[Any, dict[str, Any]], tuple[Any, bool]]
@@ -145,6 +162,15 @@ def _replans(expected: list[str], s: dict[str, Any]) -> tuple[Any, bool]:
     return got, all(have[r] >= n for r, n in need.items())
 
 
+@check("final_position_near")
+def _near(expected: NearPoint, s: dict[str, Any]) -> tuple[Any, bool]:
+    p = s.get("final_position")
+    if not isinstance(p, dict):
+        return None, False
+    d = math.dist((p["north"], p["east"], p["depth"]), (expected.north, expected.east, expected.depth))
+    return round(d, 4), d <= expected.within_m
+
+
 def problems(exp: Expectations, obstacle_ids: set[int]) -> list[tuple[tuple[str | int, ...], str]]:
     """Unknown expectation names and obstacle ids the scenario does not have, located inside ``expect``."""
     out: list[tuple[tuple[str | int, ...], str]] = []
@@ -167,7 +193,7 @@ def evaluate(exp: Expectations | None, summary: dict[str, Any]) -> list[dict[str
         if want is None:
             continue
         actual, passed = CHECKS[name](want, summary)
-        shown = want.shown() if isinstance(want, Compare) else want
+        shown = want.shown() if isinstance(want, Compare | NearPoint) else want
         out.append({"name": name, "expected": shown, "actual": actual, "passed": bool(passed)})
     return out
 
@@ -175,6 +201,8 @@ def evaluate(exp: Expectations | None, summary: dict[str, Any]) -> list[dict[str
 def describe(result: dict[str, Any]) -> str:
     """One terminal line for one evaluated expectation."""
     exp = result["expected"]
-    if isinstance(exp, dict):
+    if isinstance(exp, dict) and "within_m" in exp:
+        exp = f"within {exp['within_m']:.10g} m of ({exp['north']:.10g}, {exp['east']:.10g}, {exp['depth']:.10g})"
+    elif isinstance(exp, dict):
         exp = " and ".join(f"{k} {v:g}" for k, v in exp.items())
     return f"{'PASS' if result['passed'] else 'FAIL'}  {result['name']}: expected {exp}, got {result['actual']}"

@@ -27,3 +27,11 @@ events:
   - {at_s: 140, event: thruster_failure, thruster: 1, duration_s: 10}
   - {at_s: 150, event: goal_change, end: {north: 7036932, east: 570112, depth: 0}}
 limits: {sim_time_s: 1200}
+expect:
+  # The short snag is confirmed as a false alarm (tension clears within 5 s): the mission carries on.
+  completed: true
+  end_state: completed
+  collisions: 0
+  final_position_error_m: {le: 1.0}
+  actions_include: [Launch, Descent, CableTension, Operation, Transit, Descent]
+  replans_include: [goal_change]

@@ -250,7 +250,10 @@ def plot_states(log: RunLog, path: Path) -> Path:
         for s, style, lab in ((log.desired, "--", "desired"), (log.nav, ":", "estimated"), (log.truth, "-", "true")):
             if s.t:
                 k = _every(len(s.t))
-                ax.plot(_thin(s.t, k), _thin(getattr(s, attr), k), style, label=lab, lw=1.2)
+                t, y = _thin(s.t, k), _thin(getattr(s, attr), k)
+                if attr == "psi":
+                    t, y = _break_at_wraps(t, y)
+                ax.plot(t, y, style, label=lab, lw=1.2)
         ax.set_ylabel(label)
         ax.ticklabel_format(axis="y", useOffset=False, style="plain")
         ax.grid(True, alpha=0.3)
@@ -261,6 +264,20 @@ def plot_states(log: RunLog, path: Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _break_at_wraps(t: list[float], y: list[float]) -> tuple[list[float], list[float]]:
+    """Heading lives on (-180, 180]: a gap where it wraps, so the plot shows no false 360 degree jump
+    (the thesis's figures 7.10 and 7.16 have them)."""
+    tt: list[float] = []
+    yy: list[float] = []
+    for i, (a, b) in enumerate(zip(t, y, strict=True)):
+        if i and abs(b - y[i - 1]) > 180.0:
+            tt.append(math.nan)
+            yy.append(math.nan)
+        tt.append(a)
+        yy.append(b)
+    return tt, yy
 
 
 #: figure file name -> renderer; add a figure type here

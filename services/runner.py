@@ -340,6 +340,11 @@ def run_mission(
         while not monitor.finished.wait(0.25):
             now = time.monotonic()
             dead = [p for p in procs + ([router] if router else []) if p.popen.poll() is not None]
+            # Verdandi exits 0 right after publishing the final clock (--exit-on-finish): the run has ended
+            # and the monitor is about to see it, so that is no abort. Give its last samples time to land.
+            ended = [p.name for p in dead] == ["verdandi"] and dead[0].popen.returncode == 0
+            if ended and monitor.finished.wait(10.0):
+                break
             if dead:
                 aborted = ", ".join(f"{p.name} (exit {p.popen.returncode})" for p in dead)
                 break

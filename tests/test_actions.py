@@ -4,7 +4,7 @@ region, StationKeeping, Operation handing over."""
 from common.messages import NavEstimate
 from common.scenario import MappingOperation
 from services.frigg_autonomy.local_ops import MappingRun, OpRecord
-from services.frigg_autonomy.mission import Inputs, Operation, StationKeeping, Transit
+from services.frigg_autonomy.mission import Inputs, Operation, StationKeeping, Transit, pause_clock
 
 
 def x(t, n, e, d) -> Inputs:
@@ -55,3 +55,13 @@ def test_operation_without_operations_finishes_at_once():
     op = Operation()
     op.start(x(0, 1, 2, 3))
     assert op.update(x(0.1, 1, 2, 3))[1] == "finished"
+
+
+def test_pause_clock_keeps_an_overridden_transit_from_timing_out():
+    tr = Transit(10, 0, 5)
+    tr.start(x(0, 0, 0, 5))
+    pause_clock(tr, 10_000)
+    assert tr.update(x(10_000, 0, 0, 5))[1] == "running"
+    pause_clock(StationKeeping(), 5.0)  # actions without a clock are left alone
+    pause_clock(tr, -5.0)
+    assert tr.started_at == 10_000

@@ -20,6 +20,7 @@ SUMMARY = {
     "actions": [{"name": n} for n in ("Launch", "Descent", "Transit", "Operation", "Transit", "Descent")],
     "replans": [{"reason": "obstacle"}, {"reason": "low_battery"}, {"reason": "obstacle"}],
     "max_speed_mps": 0.31,
+    "final_position": {"north": 10.0, "east": 20.0, "depth": 5.0},
 }
 
 
@@ -77,6 +78,7 @@ def test_all_pass_on_a_matching_summary():
             "actions_include": ["Launch", "Transit", "Descent"],
             "replans_include": ["obstacle", "obstacle", "low_battery"],
             "max_speed_mps": {"le": 0.35},
+            "final_position_near": {"north": 11.0, "east": 20.0, "depth": 5.0, "within_m": 1.5},
         }
     )
     res = evaluate(exp, SUMMARY)
@@ -99,11 +101,24 @@ def test_all_pass_on_a_matching_summary():
         ({"actions_include": ["Operation", "Launch"]}, "actions_include"),  # out of order
         ({"replans_include": ["obstacle", "obstacle", "obstacle"]}, "replans_include"),  # only two
         ({"max_speed_mps": {"lt": 0.3}}, "max_speed_mps"),
+        ({"final_position_near": {"north": 12.0, "east": 20.0, "depth": 5.0, "within_m": 1.5}}, "final_position_near"),
     ],
 )
 def test_each_expectation_can_fail(block, name):
     (res,) = evaluate(Expectations.model_validate(block), SUMMARY)
     assert res["name"] == name and res["passed"] is False
+
+
+def test_final_position_near_reports_the_distance_and_reads_well():
+    exp = Expectations.model_validate({"final_position_near": {"north": 13, "east": 24, "depth": 5, "within_m": 5}})
+    (res,) = evaluate(exp, SUMMARY)
+    assert res["actual"] == 5.0 and res["passed"] is True
+    assert res["expected"] == {"north": 13, "east": 24, "depth": 5, "within_m": 5}
+    assert describe(res) == "PASS  final_position_near: expected within 5 m of (13, 24, 5), got 5.0"
+    (res,) = evaluate(exp, {**SUMMARY, "final_position": None})
+    assert res["passed"] is False
+    with pytest.raises(ValueError, match="within_m"):
+        Expectations.model_validate({"final_position_near": {"north": 1, "east": 2, "depth": 3, "within_m": 0}})
 
 
 def test_subsequence():

@@ -3,6 +3,7 @@ each behaviour's sequence, subsumption, and the registry."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -28,6 +29,8 @@ from services.frigg_autonomy.reactive import (
 )
 
 Point = tuple[float, float, float]
+#: the thesis's bare construction (leg to the tangent point of R itself), for the hand-worked numbers
+TANGENT = ReactiveParams(leg_factor=1.0, aim_margin_m=0.0)
 
 
 def nav(p: Point, psi: float = 0.0, t: float = 0.0) -> NavEstimate:
@@ -178,7 +181,7 @@ def test_obstacle_avoidance_steers_round_and_the_deliberative_action_resumes():
 
 
 def test_the_same_obstacle_seen_again_does_not_move_the_waypoint():
-    oa = ObstacleAvoidance(ReactiveParams())
+    oa = ObstacleAvoidance(TANGENT)
     first = oa.update(inputs(0, (0, 0, 10), obstacle=(5, 0, 10, 2), target=(20, 0, 10)))
     assert first is not None and first.command is not None
     assert (first.command.north, first.command.east) == pytest.approx((3.2, 2.4))
@@ -190,7 +193,7 @@ def test_the_same_obstacle_seen_again_does_not_move_the_waypoint():
 
 
 def test_a_new_nearer_obstacle_while_avoiding_re_aims():
-    oa = ObstacleAvoidance(ReactiveParams())
+    oa = ObstacleAvoidance(TANGENT)
     oa.update(inputs(0, (0, 0, 10), obstacle=(5, 0, 10, 2), target=(20, 0, 10)))  # waypoint (3.2, 2.4)
     # Half-way along the leg, at (1.6, 1.2) heading 36.87 deg, obstacle B at (4.4, 3.3), D = 0.2: R = 2.1,
     # S = 3.5 (A is 3.61 away), so sin(alpha) = 0.6, psi_new = 2 * 36.87 = 73.74 deg (cos 0.28, sin 0.96),
@@ -350,7 +353,7 @@ def test_drift_is_measured_in_3d_against_the_leg():
 
 
 def test_cable_tension_beats_an_obstacle_arriving_at_the_same_time():
-    layer = ReactiveLayer()
+    layer = ReactiveLayer(params=TANGENT)
     x = inputs(0, (0, 0, 10), obstacle=(5, 0, 10, 2), alarm=True, target=(20, 0, 10), leg_start=(0, 0, 10))
     reaction, events = layer.update(x)
     assert reaction is not None and reaction.command is not None
@@ -482,3 +485,157 @@ def test_an_unreachable_breadcrumb_is_skipped_so_the_hand_over_still_comes():
     assert triggers == [(35 + 105 + 205 + 305, "manual_control")]
     assert ct.handed_over and reactions[-1] is not None and reactions[-1].command is not None
     assert (reactions[-1].command.north, reactions[-1].command.surge) == (30.0, 0.0)
+
+
+# ---------------------------------------------------------------- hysteresis, the thesis's stories, vertical moves
+
+
+def surface_feed(p: Point, obstacles: list[tuple[float, float, float, float]], rng: float = 5.0):
+    """The VSLAM feed as the service implements it: the obstacle whose surface is nearest, within 5 m."""
+    near = [(math.dist(p, o[:3]) - o[3] / 2, o) for o in obstacles if math.dist(p, o[:3]) - o[3] / 2 <= rng]
+    return min(near)[1] if near else None
+
+
+def laggy_run(start: Point, end: Point, obstacles, *, tau: float = 4.0, dt: float = 0.5, until: float = 900.0):
+    """A vehicle that does not turn on the spot: its velocity follows the commanded one with time constant tau,
+    so it overshoots a corner the way Njord's reference model does. Returns (drivers per step, episode log,
+    closest centre distance minus R per obstacle, final position)."""
+    layer = ReactiveLayer()
+    oa = next(b for b in layer.behaviours if isinstance(b, ObstacleAvoidance))
+    p, v = start, (0.0, 0.0, 0.0)
+    drivers: list[str] = []
+    log: list[tuple[str, tuple[float, float] | None]] = []
+    worst = [math.inf] * len(obstacles)
+    for k in range(int(until / dt)):
+        x = inputs(k * dt, p, obstacle=surface_feed(p, obstacles), target=end, leg_start=start)
+        reaction, events = layer.update(x)
+        for e in events:
+            if e.behaviour == "obstacle_avoidance" and e.kind == "phase_changed":
+                o = oa.obstacle
+                log.append((oa.mode, (o.north, o.east) if o else None))
+        cmd = control_execution(transit(end), reaction)
+        assert cmd is not None
+        drivers.append(cmd.behaviour or cmd.layer)
+        speed = max(cmd.surge, cmd.heave)
+        to = (cmd.north, cmd.east, cmd.depth)
+        d = math.dist(p, to)
+        want = tuple(speed * (b - a) / d if d > 0.05 else 0.0 for a, b in zip(p, to, strict=True))
+        v = tuple(vi + (wi - vi) * dt / tau for vi, wi in zip(v, want, strict=True))
+        p = tuple(pi + vi * dt for pi, vi in zip(p, v, strict=True))  # type: ignore[assignment]
+        for i, o in enumerate(obstacles):
+            worst[i] = min(worst[i], math.dist(p, o[:3]) - danger_radius(o[3], 2.0))
+        if math.dist(p, end) < 0.3:
+            break
+    return drivers, log, worst, p
+
+
+TABLE_7_5 = [(14.0, 20.0, 15.0, 2.0), (12.0, 14.0, 15.0, 1.0), (22.0, 12.0, 15.0, 1.0), (26.0, 25.0, 15.0, 2.0)]
+"""Thesis table 7.5 relative to (7036900, 570100): obstacles 1-4."""
+
+
+def test_thesis_7_2_1_story_with_a_vehicle_that_overshoots_corners():
+    # The scenario's return Transit: from the chosen operation site (7036898, 570124) to the thesis's end
+    # (7036932, 570112), at 15 m. Obstacle 1 is avoided, 2 is met while still avoiding 1 (re-aim), the
+    # temporary waypoint is reached and the Transit resumes, then 3 is met and avoided; 4 is never seen.
+    drivers, log, worst, p = laggy_run((-2.0, 24.0, 15.0), (32.0, 12.0, 15.0), TABLE_7_5)
+    assert math.dist(p, (32.0, 12.0, 15.0)) < 0.3
+    o1, o2, o3 = (14.0, 20.0), (12.0, 14.0), (22.0, 12.0)
+    assert log == [("avoiding", o1), ("avoiding", o2), ("idle", None), ("avoiding", o3), ("idle", None)]
+    # no chatter: two avoidance episodes, each one uninterrupted stretch of reactive control
+    runs = [d for i, d in enumerate(drivers) if i == 0 or d != drivers[i - 1]]
+    assert runs == ["deliberative", "obstacle_avoidance", "deliberative", "obstacle_avoidance", "deliberative"]
+    assert min(worst[:3]) > 0.0  # never inside a danger region R = D/2 + e, despite the overshoot
+    assert worst[3] > 5.0 + 1.0 - 3.0  # obstacle 4's surface stays more than 5 m away (R = 3 = D/2 + 2)
+
+
+def test_a_leg_is_flown_to_its_waypoint_unless_the_path_is_clearly_safe():
+    oa = ObstacleAvoidance(ReactiveParams())
+    first = oa.update(inputs(0, (0, 0, 10), obstacle=(5, 0, 10, 2), target=(20, 0, 10)))
+    assert first is not None and first.command is not None
+    # Defaults: aimed tangent to R + 0.5 = 3.5 (sin alpha = 0.7), L = 2 * sqrt(25 - 12.25) = 7.141 m:
+    # waypoint (7.141 cos 44.43 deg, 7.141 * 0.7) = (5.100, 4.999), as far from the obstacle as the vehicle was.
+    leg = 2.0 * math.sqrt(12.75)
+    assert (first.command.north, first.command.east) == pytest.approx((leg * math.sqrt(0.51), leg * 0.7))
+    assert math.dist((first.command.north, first.command.east), (5.0, 0.0)) == pytest.approx(5.0, abs=2e-3)
+    # The target moves so that the straight path clears R = 3 (by 0.3 m) but not R + 1: keep flying the leg.
+    r = oa.update(inputs(1, (0.5, 0.5, 10), target=(10, 4.27, 10)))
+    assert r is not None and r.command == first.command and oa.mode == "avoiding"
+    # A target whose path clears the danger region by more than 1 m ends the leg at once.
+    assert oa.update(inputs(2, (0.5, 0.5, 10), target=(0.5, 20, 10))) is None and oa.mode == "idle"
+
+
+def test_at_the_waypoint_a_path_that_only_grazes_the_region_takes_another_leg():
+    oa = ObstacleAvoidance(TANGENT)
+    oa.update(inputs(0, (0, 0, 10), obstacle=(5, 0, 10, 2), target=(20, 0, 10)))  # waypoint (3.2, 2.4)
+    # At the waypoint (on the circle R = 3) the path to (20, 0) still cuts the region: the next leg, same side.
+    r = oa.update(inputs(1, (3.2, 2.41, 10), target=(20, 0, 10)))
+    assert r is not None and r.command is not None and "next leg" in r.message and oa.plan is not None
+    assert oa.plan.side == 1 and oa.legs == 2
+    # Past the obstacle, the path to the target only moves away from it: released at the waypoint.
+    leg_end = oa.plan.point
+    oa.plan = dataclasses.replace(oa.plan, north=7.0, east=3.0)  # (7, 3): 3 m beside the obstacle
+    assert oa.update(inputs(2, (7.0, 3.0, 10), target=(20, 0, 10))) is None and oa.mode == "idle"
+    assert leg_end != (7.0, 3.0, 10)
+
+
+@pytest.mark.parametrize(
+    "obstacle",
+    [(0.5, 2.0, 12.0, 2.0), (0.0, 0.0, 12.0, 2.0), (-1.5, 0.5, 18.0, 1.0)],
+    ids=["beside", "right-below", "near-the-bottom"],
+)
+def test_a_vertical_move_next_to_an_obstacle_steps_aside_and_cannot_hit_it(obstacle):
+    # A Descent from 5 m to 20 m at (0, 0): the vertical line passes within R of the obstacle (or through it).
+    layer = ReactiveLayer(build_behaviours(["obstacle_avoidance"]))
+    p: Point = (0.0, 0.0, 5.0)
+    target = (0.0, 0.0, 20.0)
+    r_danger = danger_radius(obstacle[3], 2.0)
+    closest, drivers = math.inf, []
+    for k in range(2000):
+        x = inputs(float(k), p, obstacle=surface_feed(p, [obstacle]), target=target)
+        reaction, _ = layer.update(x)
+        cmd = control_execution(Command("Descent", *target, 0.0, heave=0.3), reaction)
+        assert cmd is not None
+        drivers.append(cmd.behaviour or cmd.layer)
+        assert reaction is None or reaction.trigger is None  # nothing to ask the supervision for
+        p = move(p, cmd, 0.5)
+        closest = min(closest, math.dist(p, obstacle[:3]))
+        if math.dist(p, target) < 0.1:
+            break
+    assert math.dist(p, target) < 0.1  # the Descent still gets where it was going
+    assert closest >= r_danger - 1e-6  # never inside the danger region on the way
+    assert "obstacle_avoidance" in drivers  # a straight descent would have passed within R
+
+
+def test_table_7_9_obstacle_4_met_while_avoiding_obstacle_3_re_aims_at_it():
+    # Thesis 7.4.1, the return Transit: obstacles 3 (7036900, 570114, D 1) and 4 (7036893, 570105, D 2) of
+    # table 7.9, relative to (7036900, 570100); the vehicle comes from the sampling region (7036920, 570112)
+    # side towards an end south-west of obstacle 4, (7036884, 570100).
+    o3, o4 = (0.0, 14.0, 15.0, 1.0), (-7.0, 5.0, 15.0, 2.0)
+    end = (-16.0, 0.0, 15.0)
+    oa = ObstacleAvoidance(ReactiveParams())
+    start: Point = (5.3, 15.1, 15.0)  # obstacle 3 just reported (surface 4.9 m away), in the way of the end
+    r = oa.update(inputs(0, start, obstacle=surface_feed(start, [o3, o4]), target=end))
+    assert r is not None and r.command is not None and oa.obstacle is not None and oa.obstacle.east == 14.0
+    wp3 = (r.command.north, r.command.east, r.command.depth)
+    assert point_segment_distance3(o3[:3], start, wp3) >= 2.5 + 0.5 - 1e-6  # the leg clears R + aim margin
+    # Before that waypoint is reached the vehicle is pushed towards obstacle 4 (its surface now nearer than 3's)
+    # and 4 lies across the way to the end: the same episode re-aims at 4 instead of finishing the leg for 3.
+    at: Point = (-3.0, 9.0, 15.0)
+    assert math.dist(at, o4[:3]) - 1.0 < math.dist(at, o3[:3]) - 0.5 and math.dist(at, wp3) > 1.0
+    r = oa.update(inputs(1, at, obstacle=surface_feed(at, [o3, o4]), target=end))
+    assert r is not None and r.command is not None and "re-aimed" in r.message
+    assert oa.obstacle is not None and (oa.obstacle.north, oa.obstacle.east) == (-7.0, 5.0)
+    assert oa.mode == "avoiding" and oa.legs == 2
+    # the new leg starts the turn on the side away from obstacle 4 and stays clear of both danger regions
+    wp4 = (r.command.north, r.command.east, r.command.depth)
+    assert point_segment_distance3(o4[:3], at, wp4) >= 3.0 + 0.5 - 1e-6
+    assert point_segment_distance3(o3[:3], at, wp4) >= 2.5
+    # and from there the vehicle gets to the end without entering either region
+    p, worst = at, math.inf
+    for k in range(2, 3000):
+        reaction = oa.update(inputs(float(k), p, obstacle=surface_feed(p, [o3, o4]), target=end))
+        p = move(p, control_execution(transit(end), reaction), 0.5)
+        worst = min(worst, math.dist(p, o3[:3]) - 2.5, math.dist(p, o4[:3]) - 3.0)
+        if math.dist(p, end) < 0.3:
+            break
+    assert math.dist(p, end) < 0.3 and worst > -1e-6

@@ -11,6 +11,7 @@ from services.frigg_autonomy.supervisor import (
     apply_goal_request,
     parse_goal_request,
 )
+from services.frigg_autonomy.tracking import CONFIRM_FIXES
 from tests.conftest import TRANSIT_DEMO
 
 SC = load_scenario(TRANSIT_DEMO)
@@ -92,7 +93,7 @@ def test_a_sonar_detection_replans_towards_the_fused_target_as_sonar_tracking():
 
     def dets(i):
         names.append(list(sup.plan_names))
-        return [det] if i == 101 else []  # launched: descending
+        return [det] * CONFIRM_FIXES["sonar"] if i == 101 else []  # launched: descending; confirmed at once
 
     ev = fly(sup, 0, 4000, detections_at=dets)
     assert "target_moved" in reasons(ev)
@@ -143,3 +144,37 @@ def test_goal_change_scenario_event_applies_at_its_time():
     sup = Supervisor(sc)
     seen = fly(sup, 0, 30)
     assert any(e.kind == "event_applied" for e in seen) and sup.end[1] == END.east + 3
+
+
+class _HoldingReactive:
+    """A reactive layer that takes the vehicle over for good from ``since`` (like a cable-tension hold)."""
+
+    def __init__(self, since: float) -> None:
+        self.since, self.started = since, False
+
+    def update(self, ri):
+        from services.frigg_autonomy.commands import Command
+        from services.frigg_autonomy.reactive import Reaction, ReactiveEvent
+
+        if ri.t < self.since:
+            return None, []
+        events = [] if self.started else [ReactiveEvent("behaviour_started", "cable_tension", ri.t, "alarm")]
+        self.started = True
+        cmd = Command("CableTension", S.north, S.east, S.depth, 0.0, layer="reactive", behaviour="cable_tension")
+        return Reaction(cmd, None, "holding"), events
+
+
+def test_a_reactive_takeover_is_an_action_and_stops_the_overridden_actions_clock():
+    from services.frigg_autonomy.reactive import control_execution
+    from services.frigg_autonomy.supervisor import Frigg
+
+    sup = sup_for("run_lookahead")
+    frigg = Frigg(sup, _HoldingReactive(since=12.0), control_execution)
+    pos, seen = (S.north, S.east, S.depth), []
+    for i in range(1, 20_001):  # 2000 s with a vehicle that never moves: Descent would time out after ~110 s
+        cmd, ev = frigg.step(x(0.1 * i, pos))
+        seen += ev
+    started = [(e.data["action"], e.data["layer"]) for e in seen if e.kind == "action_started"]
+    assert started == [("Launch", "global"), ("Descent", "global"), ("CableTension", "reactive")]
+    assert cmd.layer == "reactive" and sup.state == "running"
+    assert not [e for e in seen if e.kind == "action_failed"]

@@ -432,3 +432,10 @@ def initial_state(sc: Scenario) -> GlobalState:
 def global_plan(sc: Scenario) -> GlobalPlan:
     """The initial global plan of a scenario with its global method."""
     return plan_global(initial_state(sc), sc.mission.global_method, name="global-navigation")
+
+
+def pause_clock(action: object, dt: float) -> None:
+    """Stop a deliberative action's time-out clock for ``dt`` s: while the reactive layer drives the vehicle
+    (a backtrack at 0.1 m/s, an avoidance) the action is not acting, and must not time out for it."""
+    if dt > 0.0 and isinstance(action, Launch | Descent | Transit):
+        action.started_at += dt

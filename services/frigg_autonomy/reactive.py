@@ -12,6 +12,7 @@ Pure Python over plain data: no zenoh, no clock of its own (time comes in :class
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -44,7 +45,20 @@ class ReactiveParams:
     waypoint_tolerance_m: float = 0.5  # a reactive waypoint / breadcrumb counts as reached within this
     same_obstacle_m: float = 1.0  # reports this close (position and diameter) are the same obstacle
     min_leg_m: float = 1.0  # shortest avoidance leg L, so a vehicle on the danger circle still progresses
+    # L of fig. 5.6 (left open by the thesis) as a multiple of the tangent length sqrt(S^2 - R^2): 2 ends the
+    # leg past the obstacle, as far from it as the vehicle began, so one leg usually clears it and a nearer
+    # obstacle behind it is approached and seen (the re-aims of thesis 7.2.1 and 7.4.1).
+    leg_factor: float = 2.0
+    # The leg is aimed tangent to R + this: the vehicle follows a leg only within a few decimetres (Njord's
+    # reference model rounds the corner where the leg begins), and a leg aimed exactly at R is entered.
+    aim_margin_m: float = 0.5
     escape_margin_m: float = 0.5  # an escape from inside the danger region ends this far outside it
+    # Hysteresis of an avoidance (thesis 7.2.1: "the vehicle reaches eta_OA and ... moves towards eta_end").
+    # Engaging tests the straight path against R; letting go needs more, or the vehicle, released right on the
+    # danger circle, drifts back into it on the next step and the setpoint chatters between the layers.
+    release_margin_m: float = 0.25  # at the temporary waypoint: the straight path must clear R by this much
+    early_release_margin_m: float = 1.0  # before reaching it: only a path this clearly safe ends the leg early
+    vertical_move_m: float = 1.0  # a deliberative move with less horizontal extent than this is vertical
     max_sweep_rad: float = 2.0 * math.pi  # circling an obstacle this far without clearing it: give up
     max_legs: int = 60  # avoidance legs in one episode before giving up (several obstacles in turn)
     heading_freeze_m: float = 2.0  # closer than this to a waypoint its bearing is noise: keep heading
@@ -64,6 +78,9 @@ class ReactiveParams:
             "same_obstacle_m",
             "min_leg_m",
             "escape_margin_m",
+            "release_margin_m",
+            "early_release_margin_m",
+            "vertical_move_m",
             "max_sweep_rad",
             "heading_freeze_m",
             "crumb_timeout_factor",
@@ -76,6 +93,17 @@ class ReactiveParams:
             raise ValueError(f"ReactiveParams.breadcrumbs must be an integer >= 1, got {self.breadcrumbs!r}")
         if isinstance(self.max_legs, bool) or not isinstance(self.max_legs, int) or self.max_legs < 1:
             raise ValueError(f"ReactiveParams.max_legs must be an integer >= 1, got {self.max_legs!r}")
+        a = self.aim_margin_m
+        if isinstance(a, bool) or not isinstance(a, int | float) or not math.isfinite(a) or a < 0:
+            raise ValueError(f"ReactiveParams.aim_margin_m must be a finite number >= 0, got {a!r}")
+        f = self.leg_factor
+        if isinstance(f, bool) or not isinstance(f, int | float) or not math.isfinite(f) or f < 1:
+            raise ValueError(f"ReactiveParams.leg_factor must be a number >= 1, got {self.leg_factor!r}")
+        if self.early_release_margin_m < self.release_margin_m:
+            raise ValueError(
+                f"ReactiveParams.early_release_margin_m ({self.early_release_margin_m}) must be at least "
+                f"release_margin_m ({self.release_margin_m}): leaving a leg early needs the clearer path"
+            )
         if self.drift_rearm_m >= self.drift_threshold_m:
             raise ValueError(
                 f"ReactiveParams.drift_rearm_m ({self.drift_rearm_m}) must be below drift_threshold_m "
@@ -216,20 +244,32 @@ def avoidance_waypoint(
     e: float = 2.0,
     min_leg: float = 0.0,
     side: int | None = None,
+    leg_factor: float = 1.0,
+    aim_margin: float = 0.0,
 ) -> AvoidancePlan:
     """The temporary waypoint of thesis 5.3: R = D/2 + e (5.1), S the vehicle-obstacle distance (5.2),
     sin(alpha) = R/S (5.3), beta the bearing to the obstacle, psi the vehicle's course: psi < beta gives
     psi_new = beta - alpha, otherwise beta + alpha (angles compared after wrapping, so "smaller" means
-    "the obstacle lies to starboard"). The thesis leaves L open; here L = sqrt(S^2 - R^2), the tangent
-    length, so the waypoint is where the new heading touches the danger circle and the leg never enters
-    it; ``min_leg`` lengthens a leg that starts on the circle (L ~ 0) so successive legs walk round it.
-    ``side`` forces the turn direction (kept across legs round one obstacle so they do not flip-flop).
+    "the obstacle lies to starboard"). The thesis leaves L open; here L = leg_factor * sqrt(S^2 - R^2):
+    the new heading is tangent to the danger circle, so the leg never enters it; with factor 1 the waypoint
+    is the tangent point, with 2 (the reactive layer's default) its mirror image, as far from the obstacle as
+    the vehicle was, so the leg passes the obstacle rather than ending on its edge. ``min_leg`` lengthens a
+    leg that starts on the circle (L ~ 0) so successive legs walk round it. ``aim_margin`` aims the tangent at
+    a circle that much wider than R (alpha = asin(min(1, (R + margin) / S))), room for the vehicle's
+    tracking error on the leg; 0 is the thesis's construction. ``side`` forces the turn direction (kept
+    across legs round one obstacle so they do not flip-flop).
 
     The construction is in the horizontal plane at the vehicle's depth (a heading change, thesis 5.3),
     so S is eq. 5.2 without the depth term; for an obstacle at the vehicle's depth, as in all the
     thesis's trials, they are the same."""
     if not _finite(*vehicle, *obstacle, course, min_leg):
         raise ValueError("avoidance_waypoint: vehicle, obstacle, course and min_leg must be finite")
+    if not math.isfinite(aim_margin) or aim_margin < 0.0:
+        raise ValueError(f"avoidance_waypoint: aim_margin must be finite and >= 0, got {aim_margin!r}")
+    if not math.isfinite(leg_factor) or leg_factor < 1.0:
+        raise ValueError(
+            f"avoidance_waypoint: leg_factor must be >= 1 (the tangent point or beyond), got {leg_factor!r}"
+        )
     if side not in (None, -1, 1):
         raise ValueError(f"avoidance_waypoint: side must be -1, +1 or None, got {side!r}")
     r = danger_radius(diameter, e)
@@ -237,11 +277,12 @@ def avoidance_waypoint(
     if s <= r:
         raise ValueError(f"avoidance_waypoint: the vehicle is inside the danger region (S={s:.3f} m <= R={r:.3f} m)")
     beta = bearing(vehicle[0], vehicle[1], obstacle[0], obstacle[1])
-    alpha = math.asin(r / s)
+    aim = r + aim_margin
+    alpha = math.asin(min(1.0, aim / s))
     if side is None:
         side = -1 if wrap_angle(course - beta) < 0.0 else 1
     psi_new = wrap_angle(beta + side * alpha)
-    length = max(math.sqrt(s * s - r * r), min_leg)
+    length = max(leg_factor * math.sqrt(max(0.0, s * s - aim * aim)), min_leg)
     return AvoidancePlan(
         north=vehicle[0] + length * math.cos(psi_new),
         east=vehicle[1] + length * math.sin(psi_new),
@@ -456,6 +497,8 @@ class ObstacleAvoidance:
         self.plan: AvoidancePlan | None = None
         self.legs = 0
         self._escape: Point | None = None
+        self._detour: list[Point] = []  # the legs left of a detour round a vertical move
+        self._detour_heading = 0.0
         self._hold_at: Point | None = None
         self._hold_heading = 0.0
         self._sweep = 0.0
@@ -470,7 +513,11 @@ class ObstacleAvoidance:
 
     @property
     def phase(self) -> str:
-        return self.mode
+        """The mode and the obstacle it is about, so a re-aim at another obstacle is in the record."""
+        o = self.obstacle
+        if self.mode == "idle" or o is None:
+            return self.mode
+        return f"{self.mode} ({o.north:.1f}, {o.east:.1f}, {o.depth:.1f})"
 
     def active(self) -> bool:
         return self._active
@@ -561,18 +608,25 @@ class ObstacleAvoidance:
                 self._release("avoidance leg done (no deliberative target)")
             return None
 
-        blocking = [o for o in self._seen if point_segment_distance3(o.point, pos, target) < self._radius(o)]
-        if not blocking:  # the same test as starting: once released, a straight path only gets clearer
-            if self.mode == "avoiding":
-                self._release(f"path clear after {self.legs} leg(s): deliberative action resumes")
-            return None
+        blocking = self._blocking(pos, target, 0.0)
         if self.mode != "avoiding":
+            if not blocking:
+                return None
             self.obstacle = near(blocking)
+            if self._vertical(pos, target):
+                return self._start_detour(pos, nav, self.obstacle, target, "obstacle beside the vertical move")
             course = _heading_to(pos, target, nav.heading, 0.0)
             return self._start(pos, nav, self.obstacle, course, "obstacle on the path")
+        if self._detour:
+            return self._follow_detour(pos, nav, target, near)
 
-        # Avoiding. A different, nearer obstacle in the way (of the target or of this leg) re-aims.
+        # Avoiding (hysteresis): the leg is flown to its temporary waypoint; only a straight path that clears
+        # every danger region by a clear margin ends it early.
         assert self.plan is not None and self.obstacle is not None
+        if not self._blocking(pos, target, self.p.early_release_margin_m):
+            self._release(f"straight path clearly safe after {self.legs} leg(s): deliberative action resumes")
+            return None
+        # A different, nearer obstacle in the way (of the target or of this leg) re-aims.
         cur, leg_end = self.obstacle, self.plan.point
         in_the_way = [
             o
@@ -589,13 +643,80 @@ class ObstacleAvoidance:
         self._last_angle = angle
         if abs(self._sweep) > self.p.max_sweep_rad or self.legs >= self.p.max_legs:
             return self._hold_for_supervision(pos, nav, cur, target, "could not get round")
-        if self._reached(pos, leg_end):
-            nxt = cur if cur in blocking else near(blocking)
-            if nxt is not cur:
-                self.obstacle = nxt
-                return self._start(pos, nav, nxt, self.plan.heading, "next obstacle in the way")
-            return self._leg(pos, nav, cur, self.plan.heading, self.plan.side, "next leg round the obstacle")
-        return Reaction(self._last_cmd, None, "avoiding")
+        if not self._reached(pos, leg_end):
+            return Reaction(self._last_cmd, None, "avoiding: flying the leg to its temporary waypoint")
+        still = self._blocking(pos, target, self.p.release_margin_m, receding_ok=True)
+        if not still:
+            self._release(
+                f"temporary waypoint reached after {self.legs} leg(s), path clear: deliberative action resumes"
+            )
+            return None
+        nxt = cur if cur in still else near(still)
+        if nxt is not cur:
+            self.obstacle = nxt
+            return self._start(pos, nav, nxt, self.plan.heading, "next obstacle in the way")
+        return self._leg(pos, nav, cur, self.plan.heading, self.plan.side, "next leg round the obstacle")
+
+    def _blocking(self, pos: Point, target: Point, margin: float, receding_ok: bool = False) -> list[_Obstacle]:
+        """The episode's obstacles whose danger region, grown by ``margin``, the straight path pos -> target cuts.
+        With ``receding_ok`` a path that only moves away from an obstacle (its nearest point is the vehicle's
+        own position) does not count: a vehicle that has walked round the danger circle is released there."""
+        out = []
+        for o in self._seen:
+            d = point_segment_distance3(o.point, pos, target)
+            if d < self._radius(o) + margin and not (receding_ok and d >= math.dist(pos, o.point) - 1e-9):
+                out.append(o)
+        return out
+
+    def _vertical(self, pos: Point, target: Point) -> bool:
+        """A Launch / Descent-like move: the heading-change construction of eqs. 5.1-5.3 has no course to change."""
+        horizontal = dist2(pos[0], pos[1], target[0], target[1])
+        return horizontal < self.p.vertical_move_m and abs(target[2] - pos[2]) > horizontal
+
+    # -------------------------------------------------------------- vertical moves (thesis 5.3's open case)
+
+    def _start_detour(self, pos: Point, nav: NavEstimate, obs: _Obstacle, target: Point, why: str) -> Reaction:
+        """An obstacle beside (above, below) a vertical move: step sideways, horizontally straight away from it,
+        to a column R + escape margin from its centre, and make the vertical move there. The sideways step only
+        increases the distance to the obstacle and the column clears its danger region, so neither leg can hit
+        it; the deliberative action brings the vehicle back over its point once past."""
+        if self.mode != "avoiding":
+            self.legs = 0
+        self.mode, self.plan, self.note = "avoiding", None, ""
+        r = self._radius(obs)
+        d = _away(obs.point, pos, wrap_angle(nav.heading + math.pi))
+        k = max(r + self.p.escape_margin_m, dist2(pos[0], pos[1], obs.north, obs.east))  # never back towards it
+        side = (obs.north + k * math.cos(d), obs.east + k * math.sin(d), pos[2])
+        self._detour = [side, (side[0], side[1], target[2])]
+        self._detour_heading = nav.heading
+        self.legs += 1
+        msg = (
+            f"{why}: obstacle at ({obs.north:.2f}, {obs.east:.2f}, {obs.depth:.2f}) D={obs.diameter:.2f} m, "
+            f"R={r:.2f} m: sideways to ({side[0]:.2f}, {side[1]:.2f}), then to depth {target[2]:.2f} m there"
+        )
+        return Reaction(self._detour_cmd(), None, msg)
+
+    def _detour_cmd(self) -> Command:
+        return _goto(self.action, self.name, self._detour[0], self._detour_heading, self.p.reactive_speed)
+
+    def _follow_detour(
+        self, pos: Point, nav: NavEstimate, target: Point, near: Callable[[list[_Obstacle]], _Obstacle]
+    ) -> Reaction | None:
+        while self._detour and math.dist(pos, self._detour[0]) <= self.p.waypoint_tolerance_m:
+            self._detour.pop(0)
+        if not self._detour:
+            self._release(f"vertical move made beside the obstacle after {self.legs} detour(s)")
+            return None
+        # The rest of the detour must stay clear of every obstacle seen meanwhile; if not, detour round that one.
+        legs = [pos, *self._detour]
+        for a, b in itertools.pairwise(legs):
+            hit = [o for o in self._seen if point_segment_distance3(o.point, a, b) < self._radius(o)]
+            if hit:
+                if self.legs >= self.p.max_legs:
+                    return self._hold_for_supervision(pos, nav, near(hit), target, "could not get past")
+                self.obstacle = near(hit)
+                return self._start_detour(pos, nav, self.obstacle, target, "another obstacle beside the detour")
+        return Reaction(self._detour_cmd(), None, "detour round the vertical move")
 
     def _reached(self, pos: Point, wp: Point) -> bool:
         return dist2(pos[0], pos[1], wp[0], wp[1]) <= self.p.waypoint_tolerance_m
@@ -613,7 +734,17 @@ class ObstacleAvoidance:
         r = self._radius(obs)
         if dist2(pos[0], pos[1], obs.north, obs.east) <= r:  # inside the footprint, above or below it
             return self._escape_reaction(pos, nav, obs, r)
-        self.plan = avoidance_waypoint(pos, obs.point, obs.diameter, course, self.p.e_m, self.p.min_leg_m, side)
+        self.plan = avoidance_waypoint(
+            pos,
+            obs.point,
+            obs.diameter,
+            course,
+            self.p.e_m,
+            self.p.min_leg_m,
+            side,
+            self.p.leg_factor,
+            self.p.aim_margin_m,
+        )
         self.legs += 1
         p = self.plan
         cmd = _goto(self.action, self.name, p.point, p.heading, self.p.reactive_speed)
@@ -650,6 +781,7 @@ class ObstacleAvoidance:
 
     def _release(self, why: str) -> None:
         self.mode, self.plan, self._escape, self.obstacle, self.note = "idle", None, None, None, why
+        self._detour = []
 
     def _path_planning(self, x: ReactiveInputs, pos: Point, nav: NavEstimate, obs: _Obstacle | None) -> Reaction | None:
         if self.mode in ("avoiding", "holding"):

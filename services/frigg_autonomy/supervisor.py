@@ -51,6 +51,7 @@ from services.frigg_autonomy.mission import (
     Transit,
     goal_reached,
     initial_state,
+    pause_clock,
     plan_global,
 )
 from services.frigg_autonomy.tracking import TargetTracker, TrackingError
@@ -312,7 +313,7 @@ class Supervisor:
                 FriggEvent(
                     "target_update",
                     x.t,
-                    f"{d.sensor} fix fused ({e.count} so far)",
+                    self.tracker.note,
                     {
                         "source": e.source,
                         "north": round(e.north, 3),
@@ -564,6 +565,7 @@ class Frigg:
 
     def __init__(self, sup: Supervisor, reactive: Any | None = None, execute: Callable[..., Any] | None = None) -> None:
         self.sup, self.reactive, self.execute = sup, reactive, execute
+        self.last_t: float | None = None
 
     def step(
         self, x: Inputs, detections: Sequence[TargetDetection] = (), tension_alarm: bool = False
@@ -577,6 +579,11 @@ class Frigg:
         reaction, revents = self.reactive.update(ri)
         for e in revents:
             events.append(FriggEvent(e.kind, e.t, e.message, {"behaviour": e.behaviour, "layer": "reactive"}))
+            action = reactive_action(e.behaviour)
+            if action and e.kind in ("behaviour_started", "behaviour_finished"):
+                # The thesis counts reactive behaviours among the executed actions (figs 7.3, 7.5): record them so.
+                kind = "action_started" if e.kind == "behaviour_started" else "action_finished"
+                events.append(FriggEvent(kind, e.t, e.message, {"action": action, "layer": "reactive"}))
         if reaction is not None and reaction.trigger:
             self.sup.on_reaction(reaction, x)
             events += self.sup.events
@@ -584,4 +591,14 @@ class Frigg:
         out = self.execute(cmd, reaction) if self.execute is not None else cmd
         if self.sup.state in ("completed", "failed") and out is not None and out.layer == "deliberative":
             out = self.sup._hold_cmd(x)
+        if out is not None and out.layer == "reactive" and self.last_t is not None:
+            pause_clock(self.sup._active(), x.t - self.last_t)  # the overridden action is not acting
+        self.last_t = x.t
         return out, events
+
+
+def reactive_action(behaviour: str) -> str:
+    """The action name a reactive behaviour executes under (CableTension, ObstacleAvoidance), '' if none."""
+    from services.frigg_autonomy.reactive import BEHAVIOURS
+
+    return str(getattr(BEHAVIOURS.get(behaviour), "action", "") or "")

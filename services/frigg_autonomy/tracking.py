@@ -4,12 +4,15 @@ The thesis overwrites the target with each new detection and lets camera data re
 section 8.3 names the overwrite as a gap. Here detections of one sensor are fused, each weighted by
 1/sigma^2, so a noisy fix moves the estimate less than a good one. Camera still outranks sonar: once the
 camera sees the target, sonar fixes no longer move the estimate (a sonar bias would otherwise leak in).
-Pure Python: no zenoh.
+A better sensor takes over only after CONFIRM_FIXES of its fixes (fused meanwhile as a candidate): one
+noisy or false return must not redirect the vehicle, e.g. a first sonar fix whose depth is a metre off would
+otherwise put a spurious Descent into the plan. Pure Python: no zenoh.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 #: Ranks of the estimate's source: a higher rank replaces a lower one, equal ranks fuse.
@@ -18,6 +21,8 @@ SOURCE_RANK = {"prior": 0, "sonar": 1, "camera": 2}
 MIN_SIGMA_M = 0.01
 #: The estimate moved this far (or its source rank rose) since the last plan: tell the planner.
 REPLAN_MOVE_M = 0.5
+#: Fixes a sensor needs before its estimate replaces one of a lower rank (an M-of-M confirmation).
+CONFIRM_FIXES = {"sonar": 3, "camera": 2}
 
 
 @dataclass(frozen=True)
@@ -56,9 +61,22 @@ def fuse(est: TargetEstimate, north: float, east: float, depth: float, sigma: fl
 class TargetTracker:
     """Holds the estimate in force and says when it changed enough for a replan."""
 
-    def __init__(self, prior: tuple[float, float, float], prior_sigma: float = 5.0) -> None:
+    def __init__(
+        self,
+        prior: tuple[float, float, float],
+        prior_sigma: float = 5.0,
+        confirm: Mapping[str, int] | None = None,
+    ) -> None:
         self.estimate = TargetEstimate(*prior, sigma=prior_sigma, source="prior")
         self.planned_with = self.estimate
+        self.confirm = dict(CONFIRM_FIXES if confirm is None else confirm)
+        bad = {k: v for k, v in self.confirm.items() if k not in SOURCE_RANK or k == "prior" or v < 1}
+        if bad:
+            raise TrackingError(f"bad confirmation counts {bad}: sensors are sonar or camera, counts at least 1")
+        #: Per sensor better than the estimate's: its fixes fused so far, until they are confirmed.
+        self.candidates: dict[str, TargetEstimate] = {}
+        #: What the last update did with its fix, for the mission record.
+        self.note = ""
 
     def update(self, sensor: str, north: float, east: float, depth: float, sigma: float) -> bool:
         """Fold in one detection; True when the estimate differs from the one the last plan used by more
@@ -70,11 +88,24 @@ class TargetTracker:
         cur = self.estimate
         rank, cur_rank = SOURCE_RANK[sensor], SOURCE_RANK[cur.source]
         if rank < cur_rank:
+            self.note = f"{sensor} fix ignored: the {cur.source} estimate outranks it"
             return False
         if rank > cur_rank:
-            self.estimate = TargetEstimate(north, east, depth, max(sigma, MIN_SIGMA_M), sensor, 1)
+            c = self.candidates.get(sensor)
+            if c is None:
+                c = TargetEstimate(north, east, depth, max(sigma, MIN_SIGMA_M), sensor, 1)
+            else:
+                c = fuse(c, north, east, depth, sigma)
+            need = self.confirm.get(sensor, 1)
+            if c.count < need:
+                self.candidates[sensor] = c
+                self.note = f"{sensor} fix {c.count} of {need} to confirm; the {cur.source} estimate stays"
+                return False
+            self.estimate = c
+            self.candidates = {k: v for k, v in self.candidates.items() if SOURCE_RANK[k] > rank}
         else:
             self.estimate = fuse(cur, north, east, depth, sigma)
+        self.note = f"{sensor} fix fused ({self.estimate.count} so far)"
         return self.needs_replan()
 
     def needs_replan(self) -> bool:
