@@ -7,8 +7,11 @@ the same files with the matching algorithm and heuristic pairs:
     pyperplan astar/hadd ~ ours astar/hadd      pyperplan astar/hmax ~ ours astar/hmax
     pyperplan bfs       ~ ours breadth_first/blind
 
-"search" is heuristic set-up plus search (both sides), "e2e" adds parsing and grounding. Ratios are
-pyperplan time / our time. Targets (planner issue): median search speed-up >= 10x for every pair;
+"search" is heuristic set-up plus search (both sides; ours also builds its successor index in it),
+"e2e" adds parsing and grounding, each phase timed with perf_counter around the same calls on both
+sides, on a freshly parsed and grounded task per run. Each side is run --repeat times interleaved with
+the other and its fastest search counts (runs over a second are timed once). Ratios are pyperplan
+time / our time. Targets (planner issue): median search speed-up >= 10x for every pair;
 grounding no slower than pyperplan's on every task; every thesis problem under 5 ms of search with
 every method. `--coverage` also checks that every ../shared/pddl task pyperplan solves with gbf/hff
 in 60 s is solved by ours (slow: it runs pyperplan on every task, in subprocesses with a timeout).
@@ -126,6 +129,18 @@ def best_of(n: int, fn, *args) -> dict[str, object]:
     return min(runs, key=lambda r: r["search"])
 
 
+def best_of_pair(n: int, fa, args_a: tuple, fb, args_b: tuple) -> tuple[dict[str, object], dict[str, object]]:
+    """Both sides n times, interleaved (a, b, a, b, ...), each side's fastest search kept: a load burst
+    then hits both sides alike. A side whose run takes over a second is timed once."""
+    ra, rb = [fa(*args_a)], [fb(*args_b)]
+    for _ in range(n - 1):
+        if ra[0]["e2e"] < 1.0:
+            ra.append(fa(*args_a))
+        if rb[0]["e2e"] < 1.0:
+            rb.append(fb(*args_b))
+    return min(ra, key=lambda r: r["search"]), min(rb, key=lambda r: r["search"])
+
+
 def fmt_ms(x: float) -> str:
     return f"{x * 1000:8.2f}"
 
@@ -140,8 +155,7 @@ def compare(tasks_by_pair: dict[str, list[str]], repeat: int) -> bool:
         ratios = []
         for name in tasks:
             d, p = task_files(name)
-            a = best_of(repeat, pyperplan_run, d, p, pps, pph)
-            b = best_of(repeat, ours_run, d, p, os_, oh)
+            a, b = best_of_pair(repeat, pyperplan_run, (d, p, pps, pph), ours_run, (d, p, os_, oh))
             x = a["search"] / max(b["search"], 1e-9)
             ratios.append(x)
             if name not in THESIS:
@@ -221,7 +235,7 @@ def coverage(timeout: float, per_domain: int | None = None) -> bool:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small tasks only, one run each")
+    ap.add_argument("--quick", action="store_true", help="small tasks only, best of 3 (--repeat) interleaved runs")
     ap.add_argument("--coverage", action="store_true", help="also run the 60 s coverage check (slow)")
     ap.add_argument("--coverage-tasks", type=int, metavar="N", help="coverage: only the first N tasks per domain")
     ap.add_argument("--only-coverage", action="store_true", help="run just the coverage check")
@@ -234,7 +248,7 @@ def main() -> int:
         return 2
     if a.only_coverage:
         return 0 if coverage(60.0, a.coverage_tasks) else 1
-    repeat = 1 if a.quick else a.repeat
+    repeat = a.repeat
     thesis = list(THESIS)
     big = [] if a.quick else LARGER
     tasks = {

@@ -271,3 +271,59 @@ def test_random_tasks(task):
             assert r.length >= truth.length
         else:
             assert not r.solved and r.reason in ("proven unsolvable", "dead end"), (s, h, r.reason)
+
+
+# ------------------------------------------------------------------ layered breadth-first
+
+
+def _bfs_pair(task, wide: int, numpy_from: int, monkeypatch) -> tuple:
+    from services.frigg_autonomy.planner import search as search_mod
+    from services.frigg_autonomy.planner import task as task_mod
+    from services.frigg_autonomy.planner.heuristics import Blind
+
+    monkeypatch.setattr(search_mod, "WIDE_LAYER", wide)
+    monkeypatch.setattr(task_mod, "NUMPY_FROM", numpy_from)
+    opt = search_mod.SearchOptions()
+    a = search_mod.breadth_first(task, Blind(task), opt)
+    b = search_mod.breadth_first_fifo(task, Blind(task), opt)
+    return (a.solved, a.plan, a.expanded, a.generated, a.reason), (b.solved, b.plan, b.expanded, b.generated, b.reason)
+
+
+@st.composite
+def wider_tasks(draw):
+    """Random tasks with up to 10 facts, so layers get wide; sometimes a negative goal."""
+    n = draw(st.integers(3, 10))
+    facts = [f"f{i}" for i in range(n)]
+    sub = st.lists(st.sampled_from(facts), max_size=3, unique=True)
+    actions = []
+    for i in range(draw(st.integers(2, 14))):
+        pre, add, dele = draw(sub), draw(sub), draw(sub)
+        neg = draw(st.lists(st.sampled_from(facts), max_size=1, unique=True))
+        actions.append(Action(f"(a{i})", tuple(pre), tuple(add), tuple(dele), tuple(neg)))
+    goal = draw(st.lists(st.sampled_from(facts), min_size=1, max_size=3, unique=True))
+    rest = [f for f in facts if f not in goal]
+    goal_neg = draw(st.lists(st.sampled_from(rest), max_size=1)) if rest else []
+    return build_task("wider", draw(sub), goal, actions, goal_neg=goal_neg)
+
+
+@settings(max_examples=150, deadline=None)
+@given(wider_tasks(), st.sampled_from([(1, 1), (1, 10**9), (3, 2), (10**9, 10**9)]))
+def test_layered_bfs_matches_fifo_random(task, modes):
+    """Wide layers, numpy or not, give the FIFO search's plan, expanded and generated counts."""
+    mp = pytest.MonkeyPatch()
+    try:
+        a, b = _bfs_pair(task, *modes, mp)
+    finally:
+        mp.undo()
+    assert a == b
+
+
+@pytest.mark.parametrize("name", ["blocks/task01", "logistics/task01", "freecell/task01", "miconic/task03"])
+def test_layered_bfs_matches_fifo_ipc(name, monkeypatch):
+    d, t = name.split("/")
+    task, *_ = load_task(PDDL / d / "domain.pddl", PDDL / d / f"{t}.pddl")
+    a, b = _bfs_pair(task, 24, 48, monkeypatch)
+    assert a == b and a[0]
+    task, *_ = load_task(PDDL / d / "domain.pddl", PDDL / d / f"{t}.pddl")  # fresh memo, no numpy
+    a2, _ = _bfs_pair(task, 1, 10**9, monkeypatch)
+    assert a2 == b

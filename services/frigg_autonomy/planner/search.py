@@ -11,9 +11,12 @@ from __future__ import annotations
 import heapq
 import math
 import time
+from bisect import bisect_right
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import filterfalse
+from operator import indexOf
 
 from services.frigg_autonomy.planner.heuristics import Heuristic
 from services.frigg_autonomy.planner.task import Operator, Task
@@ -48,8 +51,99 @@ def _extract(parents: dict[int, tuple[int, Operator] | None], state: int) -> lis
         plan.append(op.name)
 
 
+#: Breadth-first layers of fewer states are expanded state by state (parent links kept as in the FIFO
+#: search); wider ones in one :meth:`Task.expand_layer` call, their parents recovered only for the plan.
+WIDE_LAYER = 24
+
+
 def breadth_first(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
-    """Blind breadth-first search with duplicate detection: optimal in plan length."""
+    """Blind breadth-first search with duplicate detection: optimal in plan length.
+
+    It runs a layer at a time. A narrow layer is expanded state by state; a wide one with all its
+    successors from one call, first occurrences kept and known states dropped by C-level filters.
+    The goal is looked for once per layer. The order is the FIFO queue's, so ``expanded`` (states
+    dequeued up to and including the goal), ``generated`` and the plan equal those of the
+    one-state-at-a-time search (:func:`breadth_first_fifo`)."""
+    goal, gneg, init = task.goal, task.goal_neg, task.init
+    deadline = opt.deadline
+    succ = task.successors
+    layers: list[list[int]] = [[init]]
+    # per expanded layer: None (narrow: parent links in ``parents``) or (successors with duplicates, ends)
+    flat: list[tuple[list[int], list[int]] | None] = []
+    parents: dict[int, tuple[int, Operator] | None] = {init: None}
+    known = parents.__contains__
+    expanded = generated = 0
+    layer = [init]
+    while layer:
+        j = _first_goal(layer, goal, gneg)
+        if j >= 0:
+            expanded += j + 1
+            generated += len(task.expand_layer(layer[:j]))
+            return SearchResult(True, _layer_plan(task, layers, flat, parents, j), expanded, generated, 0)
+        if deadline is not None and time.perf_counter() > deadline:
+            return SearchResult(False, [], expanded, generated, 0, "time limit")
+        expanded += len(layer)
+        if len(layer) < WIDE_LAYER:
+            nxt = []
+            for s in layer:
+                kids = succ(s)
+                generated += len(kids)
+                for op, t in kids:
+                    if t not in parents:
+                        parents[t] = (s, op)
+                        nxt.append(t)
+            flat.append(None)
+        else:
+            ends: list[int] = []
+            kids_all = task.expand_layer(layer, ends)
+            generated += len(kids_all)
+            nxt = list(filterfalse(known, dict.fromkeys(kids_all)))
+            parents.update(dict.fromkeys(nxt))
+            flat.append((kids_all, ends))
+        layers.append(nxt)
+        layer = nxt
+    return SearchResult(False, [], expanded, generated, 0, "proven unsolvable")
+
+
+def _first_goal(layer: list[int], goal: int, gneg: int) -> int:
+    """Index of the first goal state of ``layer``, or -1 (C-level when there are no negative goals)."""
+    if not gneg:
+        return indexOf(map(goal.__and__, layer), goal) if goal in map(goal.__and__, layer) else -1
+    for i, s in enumerate(layer):
+        if s & goal == goal and not s & gneg:
+            return i
+    return -1
+
+
+def _layer_plan(
+    task: Task,
+    layers: list[list[int]],
+    flat: list[tuple[list[int], list[int]] | None],
+    parents: dict[int, tuple[int, Operator] | None],
+    j: int,
+) -> list[str]:
+    """Walk back from state ``j`` of the last layer. Below a wide layer, the parent is the state
+    whose successors first produced it (what the FIFO search records) and the operator the first of
+    that state's to do so; below a narrow one the link was recorded."""
+    plan = []
+    k = len(layers) - 1
+    s = layers[k][j]
+    while k:
+        wide = flat[k - 1]
+        if wide is None:
+            parent, op = parents[s]  # type: ignore[misc]
+            plan.append(op.name)
+        else:
+            kids, ends = wide
+            parent = layers[k - 1][bisect_right(ends, kids.index(s))]
+            plan.append(next(op.name for op, t in task.successors(parent) if t == s))
+        s, k = parent, k - 1
+    return plan[::-1]
+
+
+def breadth_first_fifo(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
+    """The textbook one-state-at-a-time breadth-first search; the reference :func:`breadth_first`
+    must match exactly (kept for the tests, not registered)."""
     parents: dict[int, tuple[int, Operator] | None] = {task.init: None}
     queue = deque([task.init])
     pop, push, succ = queue.popleft, queue.append, task.successors

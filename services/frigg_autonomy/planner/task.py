@@ -10,8 +10,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+
 #: Up to this many successor buckets, scan them; beyond, walk the set bits of the state.
 SCAN_BUCKETS = 64
+#: Layers of at least this many states are expanded with numpy (tasks of at most 64 facts); below,
+#: the fixed cost of the array calls exceeds the Python loop's.
+NUMPY_FROM = 48
+#: States per numpy block, which bounds the states x operators matrix.
+NUMPY_CHUNK = 4096
 
 
 @dataclass(slots=True)
@@ -51,7 +58,11 @@ def mask_of(indices: list[int] | tuple[int, ...]) -> int:
 
 class _Bucket:
     """Operators sharing a trigger fact, with their applicable subsets memoised by the projection of
-    the state onto the facts their conditions mention (bounded, so memory stays small)."""
+    the state onto the facts their conditions and effects mention (bounded, so memory stays small).
+
+    Because the projection covers the effects too, the change an operator makes is a function of the
+    key alone: an entry stores, per applicable operator, ``delta`` with successor = state ^ delta, so a
+    successor costs one XOR and a whole bucket's successors one C-level ``map``."""
 
     __slots__ = ("cache", "mask", "rows")
     LIMIT = 4096
@@ -60,16 +71,22 @@ class _Bucket:
         self.rows = [(op.pre, op.neg, ~op.delete, op.add, op) for op in ops]
         mask = 0
         for op in ops:
-            mask |= op.pre | op.neg
+            mask |= op.pre | op.neg | op.delete | op.add
         self.mask = mask
-        self.cache: dict[int, list[tuple[int, int, Operator]]] = {}
+        self.cache: dict[int, tuple[list[int], list[tuple[int, Operator]]]] = {}
 
-    def applicable(self, state: int) -> list[tuple[int, int, Operator]]:
+    def applicable(self, state: int) -> tuple[list[int], list[tuple[int, Operator]]]:
+        """(deltas, [(delta, operator)]) of the operators applicable in ``state``, in operator order."""
         key = state & self.mask
-        rows = [(keep, add, op) for pre, neg, keep, add, op in self.rows if key & pre == pre and not key & neg]
+        pairs = [
+            (((key & keep) | add) ^ key, op)
+            for pre, neg, keep, add, op in self.rows
+            if key & pre == pre and not key & neg
+        ]
+        entry = ([d for d, _ in pairs], pairs)
         if len(self.cache) < self.LIMIT:
-            self.cache[key] = rows
-        return rows
+            self.cache[key] = entry
+        return entry
 
 
 @dataclass
@@ -85,6 +102,7 @@ class Task:
     _buckets: dict[int, _Bucket] | None = field(default=None, repr=False)
     _always: _Bucket | None = field(default=None, repr=False)
     _scan: list[tuple[int, _Bucket]] | None = field(default=None, repr=False)
+    _np: tuple | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         for op in self.operators:
@@ -133,18 +151,16 @@ class Task:
             self._index()
             buckets = self._buckets
         out: list[tuple[Operator, int]] = []
-        if self._always is not None:
-            for keep, add, op in self._always.applicable(state):
-                out.append((op, (state & keep) | add))
+        b = self._always
+        if b is not None:
+            for d, op in (b.cache.get(state & b.mask) or b.applicable(state))[1]:
+                out.append((op, state ^ d))
         scan = self._scan
         if scan is not None:
             for bit, b in scan:
                 if state & bit:
-                    rows = b.cache.get(state & b.mask)
-                    if rows is None:
-                        rows = b.applicable(state)
-                    for keep, add, op in rows:
-                        out.append((op, (state & keep) | add))
+                    for d, op in (b.cache.get(state & b.mask) or b.applicable(state))[1]:
+                        out.append((op, state ^ d))
             return out
         s = state
         while s:
@@ -152,11 +168,76 @@ class Task:
             s ^= low
             b = buckets.get(low.bit_length() - 1)
             if b is not None:
-                rows = b.cache.get(state & b.mask)
-                if rows is None:
-                    rows = b.applicable(state)
-                for keep, add, op in rows:
-                    out.append((op, (state & keep) | add))
+                for d, op in (b.cache.get(state & b.mask) or b.applicable(state))[1]:
+                    out.append((op, state ^ d))
+        return out
+
+    def expand_layer(self, layer: list[int], ends: list[int] | None = None) -> list[int]:
+        """The successor states of every state of ``layer``, concatenated in the order
+        :meth:`successors` gives them (duplicates kept). With ``ends``, the running length of the
+        output after each state is appended there, which maps a position back to its parent.
+        Breadth-first search works a layer at a time through this: no per-successor Python code."""
+        if self._buckets is None:
+            self._index()
+        if len(layer) >= NUMPY_FROM and len(self.facts) <= 64:
+            return self._expand_numpy(layer, ends)
+        buckets, always, scan = self._buckets, self._always, self._scan
+        assert buckets is not None
+        out: list[int] = []
+        ext = out.extend
+        for s in layer:
+            if always is not None:
+                ext(map(s.__xor__, (always.cache.get(s & always.mask) or always.applicable(s))[0]))
+            if scan is not None:
+                for bit, b in scan:
+                    if s & bit:
+                        ext(map(s.__xor__, (b.cache.get(s & b.mask) or b.applicable(s))[0]))
+            else:
+                r = s
+                while r:
+                    low = r & -r
+                    r ^= low
+                    b = buckets.get(low.bit_length() - 1)
+                    if b is not None:
+                        ext(map(s.__xor__, (b.cache.get(s & b.mask) or b.applicable(s))[0]))
+            if ends is not None:
+                ends.append(len(out))
+        return out
+
+    def _expand_numpy(self, layer: list[int], ends: list[int] | None) -> list[int]:
+        """:meth:`expand_layer` for a wide layer of a task of at most 64 facts: the states x operators
+        applicability matrix and the successors as uint64 array operations, operators in the order
+        :meth:`successors` uses (preconditionless first, then by bucket), so row-major order is its
+        order."""
+        tables = self._np
+        if tables is None:
+            order = [op for *_, op in (self._always.rows if self._always else ())]
+            for b in self._buckets.values():  # type: ignore[union-attr]
+                order += [op for *_, op in b.rows]
+            full = (1 << 64) - 1
+
+            def col(xs: list[int]) -> object:
+                return np.array(xs, dtype=np.uint64)[None, :]
+
+            tables = self._np = (
+                col([op.pre for op in order]),
+                col([op.neg for op in order]),
+                col([~op.delete & full for op in order])[0],
+                col([op.add for op in order])[0],
+                not any(op.neg for op in order),
+            )
+        pre, neg, keep, add, no_neg = tables
+        out: list[int] = []
+        for lo in range(0, len(layer), NUMPY_CHUNK):
+            states = np.array(layer[lo : lo + NUMPY_CHUNK], dtype=np.uint64)
+            cand = states[:, None]
+            ok = (cand & pre) == pre
+            if not no_neg:
+                ok &= (cand & neg) == 0
+            si, oi = np.nonzero(ok)
+            out += ((states[si] & keep[oi]) | add[oi]).tolist()
+            if ends is not None:
+                ends += (np.cumsum(ok.sum(axis=1)) + (len(out) - len(si))).tolist()
         return out
 
     def applicable(self, state: int) -> list[Operator]:
