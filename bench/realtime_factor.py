@@ -2,7 +2,9 @@
 
 Baseline: the real-time clock. The figure is simulated seconds per wall-clock second while stepping
 (first tick to final tick), so process start-up is reported separately, not hidden in the ratio.
-Target (foundation issue): transit_demo at >= 20x real time on a 2-core machine.
+Targets on a 2-core machine: transit_demo at >= 20x real time (foundation issue); the full mission of
+thesis 7.4.1 (thesis_7_4_1_full_mission: mapping, charging, sampling, obstacle avoidance) at >= 30x
+(issue 7), since CI runs the whole scenario library in lockstep. Both run by default.
 
     python bench/realtime_factor.py [SCENARIO ...] [--runs N]
 """
@@ -20,12 +22,13 @@ sys.path.insert(0, str(ROOT))
 
 from services.runner import run_mission  # noqa: E402
 
-TARGETS = {"transit_demo": 20.0}
+TARGETS = {"transit_demo": 20.0, "thesis_7_4_1_full_mission": 30.0}
+DEFAULT = [ROOT / "scenarios" / f"{name}.yaml" for name in TARGETS]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("scenarios", nargs="*", default=[str(ROOT / "scenarios" / "transit_demo.yaml")])
+    ap.add_argument("scenarios", nargs="*", default=[str(p) for p in DEFAULT])
     ap.add_argument("--runs", type=int, default=3)
     a = ap.parse_args()
     ok = True
@@ -33,10 +36,12 @@ def main() -> int:
         rtf, wall, start, sim = [], [], [], 0.0
         for i in range(a.runs):
             with tempfile.TemporaryDirectory() as d:
-                code, s = run_mission(path, d, quiet=True)
+                code, s = run_mission(path, d, quiet=True, plot=False)  # figures are not part of the ratio
             if s is None or s["real_time_factor"] is None:
-                print(f"{path}: run {i} failed (exit {code})")
+                print(f"{path}: run {i} did not finish (exit {code})")
                 return 1
+            if not s.get("completed"):
+                print(f"{path}: run {i} ended {s.get('end_state')} ({s.get('end_reason')}); its ratio still counts")
             rtf.append(s["real_time_factor"])
             wall.append(s["wall_time_s"])
             start.append(s["startup_s"])

@@ -2,15 +2,19 @@
 
 from dataclasses import dataclass
 
+import pytest
+
 from common.messages import BatteryState, NavEstimate
 from common.scenario import Dock, MappingOperation, SamplingOperation
 from services.frigg_autonomy.local_ops import (
     DOCK_ABOVE_M,
     DOCK_APPROACH_M,
+    PATH_EXTRA_CLEARANCE_M,
     ChargingRun,
     KnownObstacle,
     LocalOps,
     docking_path,
+    inflated,
 )
 from services.frigg_autonomy.mission import Inputs
 from services.frigg_autonomy.pathplan import clearance, plan_path
@@ -117,9 +121,29 @@ def test_sampling_replans_its_path_round_a_new_obstacle():
     obs = KnownObstacle(10.0, 0.0, 15.0, 2.0)
     assert ops.add_obstacle(obs, x(2, (0, 0, 15)))
     plans = [e for e in ops.take_events() if e.kind == "plan"]
-    assert plans and plans[0].data["reason"] == "obstacle_on_path"
+    assert plans and plans[0].data["reason"] == "obstacle_on_path" and plans[0].data["clearance"] == "wide"
     pts = [(0.0, 0.0)] + [(p[0], p[1]) for p in ops.action.leg.follow.points]
-    assert clearance(pts, 15.0, [obs]) >= 1.0 - 1e-6
+    # the planner's 1 m margin plus the wide berth: out of the reactive layer's danger region (e = 2 m)
+    assert clearance(pts, 15.0, [obs]) >= 1.0 + PATH_EXTRA_CLEARANCE_M - 1e-6 > 2.0
+
+
+def test_a_goal_close_to_an_obstacle_falls_back_to_the_planners_own_margin():
+    # the sampling centre is 2 m from the obstacle's surface: reachable only without the wide berth
+    near = KnownObstacle(23.0, 0.0, 15.0, 2.0)
+    ops = LocalOps([SAMPLE], "ffs", DOCK, known_obstacles=[near], path_planner=plan_path)
+    ops.start(x(0, (0, 0, 15), bat(0.9, False)))
+    ops.update(x(1, (0, 0, 15), bat(0.9, False)))
+    plans = [e for e in ops.take_events() if e.kind == "plan" and e.data.get("layer") == "path"]
+    assert plans and plans[0].data["clearance"] == "standard", ops.failure
+    pts = [(0.0, 0.0)] + [(p[0], p[1]) for p in ops.action.leg.follow.points]
+    assert 1.0 - 1e-6 <= clearance(pts, 15.0, [near]) < 1.0 + PATH_EXTRA_CLEARANCE_M
+
+
+def test_inflated_grows_each_radius_and_rejects_a_bad_margin():
+    (o,) = inflated([KnownObstacle(1.0, 2.0, 3.0, 2.0)], 1.5)
+    assert (o.north, o.east, o.depth, o.diameter) == (1.0, 2.0, 3.0, 5.0)
+    with pytest.raises(ValueError, match="extra_m"):
+        inflated([], -1.0)
 
 
 def test_no_path_fails_with_the_reason():

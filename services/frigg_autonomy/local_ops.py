@@ -44,6 +44,11 @@ DOCK_TOLERANCE_M = 0.3  # the docking path's points are reached this closely
 SAMPLE_HOLD_S = 5.0  # the sample is taken while holding this long inside the region
 VERTICAL_TOLERANCE_M = 0.3
 CHARGE_TIMEOUT_S = 7200.0  # a dock that does not charge the battery in this long fails Charging
+# A* first plans with every obstacle grown by this much (on top of its own margin), so a planned path keeps
+# out of the reactive layer's danger region (e = 2 m beyond the surface) with some tracking slack: Sampling
+# and Charging then avoid obstacles by replanning alone (thesis table 7.8), not by reactive escapes. When no
+# such path exists (a goal near an obstacle), the plan falls back to the planner's own margin.
+PATH_EXTRA_CLEARANCE_M = 1.5
 DOCK_NAME = "dock1"
 
 
@@ -55,6 +60,13 @@ class KnownObstacle:
     east: float
     depth: float
     diameter: float
+
+
+def inflated(obstacles: Sequence[KnownObstacle], extra_m: float) -> list[KnownObstacle]:
+    """The obstacles with ``extra_m`` added to each radius (a wider berth for the path planner)."""
+    if not math.isfinite(extra_m) or extra_m < 0:
+        raise ValueError(f"inflated: extra_m must be finite and >= 0, got {extra_m!r}")
+    return [KnownObstacle(o.north, o.east, o.depth, o.diameter + 2.0 * extra_m) for o in obstacles]
 
 
 class PathResultLike(Protocol):
@@ -204,7 +216,10 @@ class _PathLeg:
         self.failure = ""
 
     def plan(self, n: float, e: float, reason: str) -> bool:
-        r = self.planner((n, e), self.goal, self.depth, list(self.obstacles))
+        r = self.planner((n, e), self.goal, self.depth, inflated(self.obstacles, PATH_EXTRA_CLEARANCE_M))
+        clearance = "wide"
+        if not r.ok:
+            r, clearance = self.planner((n, e), self.goal, self.depth, list(self.obstacles)), "standard"
         pts = [(p[0], p[1]) for p in r.waypoints]
         while pts and dist2(n, e, *pts[0]) < ARRIVAL_TOLERANCE and len(pts) > 1:
             pts.pop(0)
@@ -225,6 +240,7 @@ class _PathLeg:
                     "length": len(pts),
                     "length_m": round(float(r.length_m), 3),
                     "action": self.what,
+                    "clearance": clearance,
                 },
             )
         )
