@@ -13,6 +13,7 @@ vehicle:
 mission:
   operation_site: {north: 7036912, east: 570143, depth: 15}
   end: {north: 7036886, east: 570118, depth: 5}
+  supervision: run_lazy_lookahead  # chosen: this run exercises Run-Lazy-Lookahead (thesis 3.2) end to end
   charge_until_soc: 0.6
   operations:
     - mapping:

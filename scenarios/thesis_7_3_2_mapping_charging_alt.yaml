@@ -12,6 +12,7 @@ vehicle:
 mission:
   operation_site: {north: 7036912, east: 570143, depth: 15}
   end: {north: 7036920, east: 570150, depth: 0}
+  supervision: run_concurrent_lookahead  # chosen: this run exercises Run-Concurrent-Lookahead end to end
   charge_until_soc: 0.6
   operations:
     - mapping:
