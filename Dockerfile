@@ -13,11 +13,15 @@ WORKDIR /app
 
 # Copy the package explicitly rather than `COPY . .`: without a .dockerignore that would also pull in a
 # local .venv, .git and old runs/.
-COPY pyproject.toml README.md ./
+COPY pyproject.toml setup.py README.md ./
 COPY common ./common
 COPY services ./services
-RUN pip install --no-cache-dir . \
-    && rm -rf build ./*.egg-info
+# Editable, as the README installs it: the planner's optional C accelerator is then built in place, next
+# to the sources `python -m services.<name>` imports from /app. gcc is only needed for that build (without
+# it the install still succeeds and the planner runs its pure-Python path).
+RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev \
+    && pip install --no-cache-dir -e . \
+    && apt-get purge -y gcc libc6-dev && apt-get autoremove -y && rm -rf /var/lib/apt/lists/* build
 
 # Scenario files, so `--scenario scenarios/<name>.yaml` works relative to the working directory.
 COPY scenarios ./scenarios

@@ -7,16 +7,20 @@ the same files with the matching algorithm and heuristic pairs:
     pyperplan astar/hadd ~ ours astar/hadd      pyperplan astar/hmax ~ ours astar/hmax
     pyperplan bfs       ~ ours breadth_first/blind
 
-"search" is heuristic set-up plus search (both sides; ours also builds its successor index in it),
+"search" is heuristic set-up plus search (both sides; ours also builds its flat tables or successor index in it),
 "e2e" adds parsing and grounding, each phase timed with perf_counter around the same calls on both
 sides, on a freshly parsed and grounded task per run. Each side is run --repeat times interleaved with
 the other and its fastest search counts (runs over a second are timed once). Ratios are pyperplan
-time / our time. Targets (planner issue): median search speed-up >= 10x for every pair;
+time / our time. Grounding compares each side's fastest grounding of a task over all its runs (every
+pair's). Targets (planner issue): median search speed-up >= 10x for every pair;
 grounding no slower than pyperplan's on every task; every thesis problem under 5 ms of search with
 every method. `--coverage` also checks that every ../shared/pddl task pyperplan solves with gbf/hff
 in 60 s is solved by ours (slow: it runs pyperplan on every task, in subprocesses with a timeout).
 
     python bench/planner_vs_pyperplan.py [--quick] [--coverage] [--repeat N]
+
+Ours runs with the C accelerator when it is built (the first line printed says which path is in use);
+ROV_PLANNER_PURE=1 times the pure-Python path instead.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from services.frigg_autonomy.planner import accel  # noqa: E402
 from services.frigg_autonomy.planner import rov_tasks as rt  # noqa: E402
 from services.frigg_autonomy.planner import thesis_tables as tt  # noqa: E402
 from services.frigg_autonomy.planner.api import METHODS, load_task, plan_task  # noqa: E402
@@ -138,7 +143,10 @@ def best_of_pair(n: int, fa, args_a: tuple, fb, args_b: tuple) -> tuple[dict[str
             ra.append(fa(*args_a))
         if rb[0]["e2e"] < 1.0:
             rb.append(fb(*args_b))
-    return min(ra, key=lambda r: r["search"]), min(rb, key=lambda r: r["search"])
+    best_a, best_b = min(ra, key=lambda r: r["search"]), min(rb, key=lambda r: r["search"])
+    # grounding is timed by the same rule, on its own: each side's fastest grounding of these runs
+    best_a["ground_best"], best_b["ground_best"] = min(r["ground"] for r in ra), min(r["ground"] for r in rb)
+    return best_a, best_b
 
 
 def fmt_ms(x: float) -> str:
@@ -147,7 +155,7 @@ def fmt_ms(x: float) -> str:
 
 def compare(tasks_by_pair: dict[str, list[str]], repeat: int) -> bool:
     ok = True
-    ground_ratios: dict[str, float] = {}
+    ground_best: dict[str, list[float]] = {}  # task: [pyperplan's fastest grounding, ours], over every pair's runs
     print(f"{'pair':<11} {'task':<18} {'pp search':>9} {'our search':>10} {'x':>6}  {'pp e2e':>8} {'our e2e':>8}"
           f" {'x':>5}  {'pp exp':>7} {'our exp':>7}  {'pp len':>6} {'our len':>7}")  # fmt: skip
     for pair, tasks in tasks_by_pair.items():
@@ -159,7 +167,8 @@ def compare(tasks_by_pair: dict[str, list[str]], repeat: int) -> bool:
             x = a["search"] / max(b["search"], 1e-9)
             ratios.append(x)
             if name not in THESIS:
-                ground_ratios[name] = min(ground_ratios.get(name, 1e9), a["ground"] / max(b["ground"], 1e-9))
+                gb = ground_best.setdefault(name, [1e9, 1e9])
+                gb[0], gb[1] = min(gb[0], a["ground_best"]), min(gb[1], b["ground_best"])
             same = "=" if a["expanded"] == b["expanded"] else " "
             print(f"{pair:<11} {name:<18} {fmt_ms(a['search'])} {fmt_ms(b['search']):>10} {x:6.1f}  "
                   f"{fmt_ms(a['e2e'])} {fmt_ms(b['e2e'])} {a['e2e'] / b['e2e']:5.1f}  "
@@ -169,6 +178,7 @@ def compare(tasks_by_pair: dict[str, list[str]], repeat: int) -> bool:
         ok &= med >= 10
         print(f"{pair:<11} median search speed-up {med:.1f}x (min {min(ratios):.1f}x, max {max(ratios):.1f}x)"
               f"  target >= 10x: {verdict}\n")  # fmt: skip
+    ground_ratios = {k: pp / max(ours, 1e-9) for k, (pp, ours) in ground_best.items()}
     slow = {k: v for k, v in ground_ratios.items() if v < 1.0}
     print(f"grounding speed-up vs pyperplan per task: min {min(ground_ratios.values()):.2f}x, median "
           f"{statistics.median(ground_ratios.values()):.1f}x; slower on: {sorted(slow) or 'none'}"
@@ -248,6 +258,7 @@ def main() -> int:
         return 2
     if a.only_coverage:
         return 0 if coverage(60.0, a.coverage_tasks) else 1
+    print(f"our planner: {accel.STATUS}")
     repeat = a.repeat
     thesis = list(THESIS)
     big = [] if a.quick else LARGER

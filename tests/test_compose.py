@@ -232,6 +232,10 @@ def dockerfile_problems(text: str) -> list[str]:
     copies = [a.split() for i, a in instr if i in ("COPY", "ADD")]
     if not any(src.rstrip("/") in (".", "scenarios") for c in copies for src in c[:-1]):
         problems.append("scenarios/ is not copied into the image")
+    sources = {src.rstrip("/") for c in copies for src in c[:-1]}
+    for build_file in ("pyproject.toml", "setup.py"):  # setup.py builds the planner's C accelerator
+        if (REPO / build_file).is_file() and not sources & {".", build_file}:
+            problems.append(f"{build_file} is not copied into the image")
     if any(i == "ENTRYPOINT" for i, _ in instr):
         problems.append("the image sets an ENTRYPOINT; compose's command should choose the service")
     return problems
@@ -381,8 +385,9 @@ def test_compose_checker_accepts_equivalent_forms() -> None:
         (lambda t: re.sub(r"(?m)^FROM .*$", "FROM ubuntu:24.04", t), "not a pinned python"),
         (lambda t: re.sub(r"(?m)^WORKDIR .*$", "WORKDIR /src", t), "not /app"),
         (lambda t: re.sub(r"(?m)^COPY scenarios.*$", "", t), "scenarios/ is not copied"),
+        (lambda t: t.replace(" setup.py", ""), "setup.py is not copied into the image"),
         (
-            lambda t: re.sub(r"pip install --no-cache-dir \.", "pip install --no-cache-dir numpy", t),
+            lambda t: re.sub(r"pip install --no-cache-dir -e \.", "pip install --no-cache-dir numpy", t),
             "pip-installed",
         ),
         (lambda t: t + '\nENTRYPOINT ["python", "-m"]\n', "ENTRYPOINT"),

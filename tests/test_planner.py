@@ -13,11 +13,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from services.frigg_autonomy.planner import accel
 from services.frigg_autonomy.planner.api import load_task, plan_files, plan_task, resolve
-from services.frigg_autonomy.planner.heuristics import HEURISTICS
+from services.frigg_autonomy.planner.heuristics import HEURISTICS, NATIVE_HEURISTICS, PURE_HEURISTICS
 from services.frigg_autonomy.planner.pddl_io import PlanningInputError, parse_domain, parse_problem
-from services.frigg_autonomy.planner.search import OPTIMAL, SEARCHES, USES_HELPFUL
-from services.frigg_autonomy.planner.task import Action, build_task
+from services.frigg_autonomy.planner.search import OPTIMAL, SEARCHES, USES_HELPFUL, SearchOptions
+from services.frigg_autonomy.planner.task import Action, Operator, bits, build_task
 from services.frigg_autonomy.planner.validate import parse_plan_text, validate
 from tests.conftest import ROOT
 
@@ -284,7 +285,7 @@ def _bfs_pair(task, wide: int, numpy_from: int, monkeypatch) -> tuple:
     monkeypatch.setattr(search_mod, "WIDE_LAYER", wide)
     monkeypatch.setattr(task_mod, "NUMPY_FROM", numpy_from)
     opt = search_mod.SearchOptions()
-    a = search_mod.breadth_first(task, Blind(task), opt)
+    a = search_mod.breadth_first_layered(task, Blind(task), opt)
     b = search_mod.breadth_first_fifo(task, Blind(task), opt)
     return (a.solved, a.plan, a.expanded, a.generated, a.reason), (b.solved, b.plan, b.expanded, b.generated, b.reason)
 
@@ -327,3 +328,176 @@ def test_layered_bfs_matches_fifo_ipc(name, monkeypatch):
     task, *_ = load_task(PDDL / d / "domain.pddl", PDDL / d / f"{t}.pddl")  # fresh memo, no numpy
     a2, _ = _bfs_pair(task, 1, 10**9, monkeypatch)
     assert a2 == b
+
+
+# ------------------------------------------------------------------ C accelerator against pure Python
+
+needs_accel = pytest.mark.skipif(not accel.AVAILABLE, reason=f"C accelerator not in use: {accel.STATUS}")
+
+
+def _outcome(task, s: str, h: str, helpful: bool, native: bool, monkeypatch) -> tuple:
+    """One search on one path: native (C heuristics, successors, breadth-first) or pure Python."""
+    registry = HEURISTICS if native else PURE_HEURISTICS
+    with monkeypatch.context() as mp:
+        if not native:
+            mp.setattr(accel, "AVAILABLE", False)
+        r = SEARCHES[s](task, registry[h](task), SearchOptions(helpful=helpful))
+    return r.solved, r.plan, r.expanded, r.generated, r.evaluated, r.reason
+
+
+def _same_heuristics(task, states) -> None:
+    """Every relaxed heuristic gives the same value and helpful actions on both paths."""
+    for name in ("hmax", "hadd", "hff"):
+        c, p = NATIVE_HEURISTICS[name](task), PURE_HEURISTICS[name](task)
+        for st_ in states:
+            assert c(st_) == p(st_), (name, task.describe(st_))
+            if name == "hff":
+                assert c.helpful(st_) == p.helpful(st_), task.describe(st_)
+
+
+def _some_states(task, limit: int) -> list[int]:
+    """The first ``limit`` states of a breadth-first sweep, with and without the goal facts."""
+    seen, queue = {task.init: None}, [task.init]
+    while queue and len(seen) < limit:
+        nxt = []
+        for s in queue:
+            for _, t in task.successors(s):
+                if t not in seen and len(seen) < limit:
+                    seen[t] = None
+                    nxt.append(t)
+        queue = nxt
+    return [*seen, *(s | task.goal for s in list(seen)[:20])]
+
+
+@needs_accel
+@pytest.mark.parametrize("name", SAMPLE)
+def test_native_heuristics_and_searches_match_pure_on_ipc(name, grounded, monkeypatch):
+    task = grounded[name][0]
+    _same_heuristics(task, _some_states(task, 300))
+    for s, h, helpful in combos():
+        assert _outcome(task, s, h, helpful, True, monkeypatch) == _outcome(task, s, h, helpful, False, monkeypatch), (
+            s,
+            h,
+            helpful,
+        )
+
+
+@needs_accel
+def test_native_successors_match_pure(grounded):
+    for task, _, _ in grounded.values():
+        fast = task.successor_fn()
+        for s in _some_states(task, 200):
+            assert fast(s) == task.successors(s)
+
+
+@needs_accel
+@settings(max_examples=150, deadline=None)
+@given(st.one_of(random_tasks(), wider_tasks()))
+def test_native_matches_pure_on_random_tasks(task):
+    states = range(1 << len(task.facts)) if len(task.facts) <= 8 else _some_states(task, 256)
+    _same_heuristics(task, states)
+    fast = task.successor_fn()
+    assert all(fast(s) == task.successors(s) for s in states)
+    mp = pytest.MonkeyPatch()
+    try:
+        for s, h, helpful in combos():
+            assert _outcome(task, s, h, helpful, True, mp) == _outcome(task, s, h, helpful, False, mp), (s, h, helpful)
+    finally:
+        mp.undo()
+
+
+@st.composite
+def multiword_tasks(draw):
+    """A random task whose facts straddle 64-bit words: 70 padding facts, true throughout, sort between
+    the task's odd and even facts, so the accelerator's multi-word path (more than 64 facts) is used."""
+    base = draw(wider_tasks())
+    name = {f: (f"a{f}" if i % 2 else f"z{f}") for i, f in enumerate(base.facts)}
+
+    def names(mask: int) -> tuple[str, ...]:
+        return tuple(name[base.facts[i]] for i in bits(mask))
+
+    actions = [Action(op.name, names(op.pre), names(op.add), names(op.delete), names(op.neg)) for op in base.operators]
+    pad = [f"m{j:03d}" for j in range(70)]
+    return build_task("multiword", [*names(base.init), *pad], names(base.goal), actions, goal_neg=names(base.goal_neg))
+
+
+@needs_accel
+@settings(max_examples=60, deadline=None)
+@given(multiword_tasks())
+def test_native_matches_pure_on_tasks_of_more_than_64_facts(task):
+    assert len(task.facts) > 64
+    states = _some_states(task, 256)
+    _same_heuristics(task, states)
+    fast = task.successor_fn()
+    assert all(fast(s) == task.successors(s) for s in states)
+    mp = pytest.MonkeyPatch()
+    try:
+        for s, h, helpful in combos():
+            assert _outcome(task, s, h, helpful, True, mp) == _outcome(task, s, h, helpful, False, mp), (s, h, helpful)
+    finally:
+        mp.undo()
+
+
+@needs_accel
+@pytest.mark.parametrize("name", ["depot/task02", "elevators/task02"])
+def test_native_matches_pure_on_ipc_tasks_of_more_than_64_facts(name, monkeypatch):
+    task, *_ = load_task(*files(name))
+    assert len(task.facts) > 64
+    _same_heuristics(task, _some_states(task, 200))
+    fast = task.successor_fn()
+    assert all(fast(s) == task.successors(s) for s in _some_states(task, 200))
+    for s, h, helpful in [
+        ("gbfs", "hff", False),
+        ("gbfs", "hff", True),
+        ("ehc", "hff", True),
+        ("wastar", "hadd", False),
+    ]:
+        assert _outcome(task, s, h, helpful, True, monkeypatch) == _outcome(task, s, h, helpful, False, monkeypatch)
+
+
+@needs_accel
+def test_native_tables_reject_bad_input():
+    task = build_task("t", ["a"], ["b"], [Action("(go)", ("a",), ("b",), ("a",))])
+    h = NATIVE_HEURISTICS["hff"](task)
+    assert h(task.init) == 1 and h(task.goal) == 0
+    with pytest.raises(ValueError, match="non-negative"):
+        h(-1)
+    with pytest.raises(TypeError, match="int bit set"):
+        h("a")
+    with pytest.raises(ValueError, match=r"operator 0: \.add has fact 5 beyond the task's 2 facts"):
+        accel.native.Tables(2, [Operator("(x)", 1, 0, 1 << 5, 0)], 2, 0)
+    with pytest.raises(ValueError, match=r"operator 0: \.pre is not a bit set"):
+        accel.native.Tables(2, [Operator("(x)", -1, 0, 1, 0)], 2, 0)
+    with pytest.raises(AttributeError):
+        accel.native.Tables(2, ["not an operator"], 2, 0)
+    with pytest.raises(RuntimeError, match="not called"):
+        accel.native.Tables.__new__(accel.native.Tables).successors(0)
+    with pytest.raises(ValueError, match="kind must be"):
+        accel.native.Evaluator(accel.tables(task), 9)
+    big = build_task("big", ["f0"], ["f99"], [Action(f"(s{i})", (f"f{i}",), (f"f{i + 1}",)) for i in range(99)])
+    with pytest.raises(ValueError, match="beyond the task's facts"):
+        NATIVE_HEURISTICS["hadd"](big)(1 << 200)
+    assert NATIVE_HEURISTICS["hadd"](big)(big.init) == 99  # a chain: f_k costs k
+
+
+def test_a_searched_task_still_copies_and_pickles():
+    import copy
+    import pickle
+
+    task = build_task("t", ["a"], ["c"], [Action("(ab)", ("a",), ("b",)), Action("(bc)", ("b",), ("c",))])
+    first = plan_task(task, "gbfs", "hff")
+    for twin in (copy.deepcopy(task), pickle.loads(pickle.dumps(task))):
+        assert plan_task(twin, "gbfs", "hff").plan == first.plan == ["(ab)", "(bc)"]
+
+
+def test_pure_fallback_is_forced_by_the_environment():
+    code = (
+        "from services.frigg_autonomy.planner import accel, heuristics, search; "
+        "from services.frigg_autonomy.planner.rov_tasks import GLOBAL_DOMAIN, GLOBAL_TABLE_7_1; "
+        "from services.frigg_autonomy.planner.api import plan_files; "
+        "r = plan_files(GLOBAL_DOMAIN, GLOBAL_TABLE_7_1, 'breadth_first', 'blind'); "
+        "print(accel.AVAILABLE, heuristics.HEURISTICS['hff'] is heuristics.HFF, r.solved, r.length)"
+    )
+    env = {**__import__("os").environ, "ROV_PLANNER_PURE": "1"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, check=True)
+    assert out.stdout.split() == ["False", "True", "True", "6"]

@@ -9,11 +9,12 @@ from typing import Any
 import pytest
 
 from common.scenario import load_scenario
+from services.frigg_autonomy.planner import accel
 from services.frigg_autonomy.planner import rov_tasks as rt
 from services.frigg_autonomy.planner import thesis_tables as tt
 from services.frigg_autonomy.planner.api import load_task, plan_task
-from services.frigg_autonomy.planner.heuristics import HEURISTICS
-from services.frigg_autonomy.planner.search import OPTIMAL, SEARCHES, USES_HELPFUL
+from services.frigg_autonomy.planner.heuristics import HEURISTICS, PURE_HEURISTICS
+from services.frigg_autonomy.planner.search import OPTIMAL, SEARCHES, USES_HELPFUL, SearchOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 TRANSIT_DEMO = ROOT / "scenarios" / "transit_demo.yaml"
@@ -414,3 +415,29 @@ def test_thesis_tables_are_consistent() -> None:
         assert all(row["plan_length"] == length for row in table.values())
     assert set(tt.METHOD_PRESETS) == {m.lower() for m in tt.METHOD_NAMES}
     assert tt.MISSION_START_7_2_1 == DEMO_START and tt.MISSION_END_7_2_1 == DEMO_END
+
+
+@pytest.mark.skipif(not accel.AVAILABLE, reason=f"C accelerator not in use: {accel.STATUS}")
+@pytest.mark.parametrize(
+    "problem",
+    [
+        (rt.GLOBAL_DOMAIN, rt.GLOBAL_TABLE_7_1),
+        (rt.GLOBAL_DOMAIN, rt.GLOBAL_AT_DEPTH),
+        (rt.LOCAL_DOMAIN, rt.LOCAL_NORMAL),
+        (rt.LOCAL_DOMAIN, rt.LOCAL_LOW_BATTERY),
+        (rt.DEVICE_DOMAIN, rt.DEVICE_TABLE_7_3),
+    ],
+    ids=lambda p: p[1].stem,
+)
+def test_c_accelerator_matches_pure_python_on_the_thesis_problems(problem, monkeypatch) -> None:
+    """Same plan and the same expanded / generated / evaluated counts on both paths, every combination."""
+    task = load_task(*problem)[0]
+    for s, h, helpful in METHODS.values():
+        runs = []
+        for registry, native in ((HEURISTICS, True), (PURE_HEURISTICS, False)):
+            with monkeypatch.context() as mp:
+                if not native:
+                    mp.setattr(accel, "AVAILABLE", False)
+                r = SEARCHES[s](task, registry[h](task), SearchOptions(helpful=helpful))
+            runs.append((r.solved, r.plan, r.expanded, r.generated, r.evaluated))
+        assert runs[0] == runs[1], (s, h, helpful)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from itertools import filterfalse
 from operator import indexOf
 
+from services.frigg_autonomy.planner import accel
 from services.frigg_autonomy.planner.heuristics import Heuristic
 from services.frigg_autonomy.planner.task import Operator, Task
 
@@ -57,7 +58,25 @@ WIDE_LAYER = 24
 
 
 def breadth_first(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
-    """Blind breadth-first search with duplicate detection: optimal in plan length.
+    """Blind breadth-first search with duplicate detection, optimal in plan length: the C accelerator's
+    FIFO search when it is in use, else :func:`breadth_first_layered`. Both equal
+    :func:`breadth_first_fifo` in plan, expanded and generated."""
+    if accel.AVAILABLE:
+        return breadth_first_native(task, h, opt)
+    return breadth_first_layered(task, h, opt)
+
+
+def breadth_first_native(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
+    """The FIFO search run in C over uint64 word states with a C hash set (accel.tables)."""
+    solved, via, expanded, generated, reason = accel.tables(task).breadth_first(
+        task.init, opt.deadline, time.perf_counter
+    )
+    ops = task.operators
+    return SearchResult(solved, [ops[o].name for o in via], expanded, generated, 0, reason)
+
+
+def breadth_first_layered(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
+    """Pure-Python blind breadth-first search with duplicate detection: optimal in plan length.
 
     It runs a layer at a time. A narrow layer is expanded state by state; a wide one with all its
     successors from one call, first occurrences kept and known states dropped by C-level filters.
@@ -146,7 +165,7 @@ def breadth_first_fifo(task: Task, h: Heuristic, opt: SearchOptions) -> SearchRe
     must match exactly (kept for the tests, not registered)."""
     parents: dict[int, tuple[int, Operator] | None] = {task.init: None}
     queue = deque([task.init])
-    pop, push, succ = queue.popleft, queue.append, task.successors
+    pop, push, succ = queue.popleft, queue.append, task.successors  # the pure-Python reference
     goal, gneg = task.goal, task.goal_neg
     deadline = opt.deadline
     expanded = generated = 0
@@ -178,7 +197,7 @@ def _best_first(task: Task, h: Heuristic, opt: SearchOptions, weight: float | No
     tie = 0
     first = h0 if weight is None else weight * h0
     open_: list[tuple[float, float, int, int, int]] = [(first, h0, 0, 0, task.init)]
-    pop, push, succ = heapq.heappop, heapq.heappush, task.successors
+    pop, push, succ = heapq.heappop, heapq.heappush, task.successor_fn()
     goal, gneg, deadline = task.goal, task.goal_neg, opt.deadline
     get_g = g_of.get
     helpful = h.helpful
@@ -239,7 +258,7 @@ def ehc(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
     state of strictly smaller h, commit, repeat. On a dead end, fall back as FF does to a complete
     best-first search (weighted A*, W = 5) from the initial state. Each breadth-first episode keeps
     parent links, so the path is only built for the state it commits to."""
-    succ_fn, helpful_fn, use_helpful = task.successors, h.helpful, opt.helpful
+    succ_fn, helpful_fn, use_helpful = task.successor_fn(), h.helpful, opt.helpful
     goal, gneg, deadline = task.goal, task.goal_neg, opt.deadline
     s = task.init
     hs = h(s)
