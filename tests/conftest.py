@@ -43,3 +43,13 @@ def router_endpoint(tmp_path: Path) -> Iterator[str]:
     except subprocess.TimeoutExpired:
         p.kill()
     log.close()
+
+
+def query_json(session: object, key: str, payload: bytes | None, timeout: float = 5.0) -> dict:
+    """A zenoh query that must get exactly one good reply; that reply's JSON payload."""
+    import json
+
+    replies = list(session.get(key, payload=payload, timeout=timeout))  # type: ignore[attr-defined]
+    oks = [r.ok for r in replies if r.ok is not None]
+    assert len(oks) == 1, replies
+    return json.loads(oks[0].payload.to_bytes())

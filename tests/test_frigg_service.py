@@ -14,18 +14,15 @@ import pytest
 import zenoh
 
 from common.session import make_config
-from tests.conftest import ROOT, TRANSIT_DEMO
+from tests.conftest import ROOT, TRANSIT_DEMO, query_json
 
 pytestmark = pytest.mark.integration
 
 NEW_END = {"north": 7036926.0, "east": 570120.0, "depth": 2.0}
 
 
-def _query(session: zenoh.Session, payload: bytes) -> dict:
-    replies = list(session.get("rov/minerva/frigg/goal", payload=payload, timeout=10.0))
-    oks = [r.ok for r in replies if r.ok is not None]
-    assert len(oks) == 1, replies
-    return json.loads(oks[0].payload.to_bytes())
+def _query(session: zenoh.Session, payload: bytes | None) -> dict:
+    return query_json(session, "rov/minerva/frigg/goal", payload, timeout=10.0)
 
 
 def test_goal_query_moves_the_end_during_the_mission(router_endpoint, tmp_path):

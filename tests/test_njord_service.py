@@ -13,16 +13,13 @@ import pytest
 import zenoh
 
 from common.session import make_config
-from tests.conftest import ROOT, TRANSIT_DEMO
+from tests.conftest import ROOT, TRANSIT_DEMO, query_json
 
 pytestmark = pytest.mark.integration
 
 
 def _query(session: zenoh.Session, payload: bytes | None) -> dict:
-    replies = list(session.get("rov/minerva/njord/mode", payload=payload, timeout=5.0))
-    oks = [r.ok for r in replies if r.ok is not None]
-    assert len(oks) == 1, replies
-    return json.loads(oks[0].payload.to_bytes())
+    return query_json(session, "rov/minerva/njord/mode", payload, timeout=5.0)
 
 
 def test_mode_query_answers_and_survives_bad_requests(router_endpoint, tmp_path):

@@ -54,6 +54,7 @@ from services.frigg_autonomy.mission import (
     pause_clock,
     plan_global,
 )
+from services.frigg_autonomy.reactive import BEHAVIOURS, ReactiveInputs
 from services.frigg_autonomy.tracking import TargetTracker, TrackingError
 
 CONCURRENT_SWAP_STEPS = 5
@@ -72,9 +73,16 @@ class Policy:
 
 #: Triggers after which the plan can no longer be executed or no longer serves the goal.
 FAILURES = frozenset(
-    {"action_failed", "action_timeout", "plan_exhausted", "goal_change", "delete_operation", "change_operation"}
+    {
+        "action_failed",
+        "action_timeout",
+        "plan_exhausted",
+        "goal_change",
+        "delete_operation",
+        "change_operation",
+        "target_moved",
+    }
 )
-FAILURES |= {"target_moved"}
 MODES: dict[str, Policy] = {
     "run_lookahead": Policy("run_lookahead", True, FAILURES | {"drift"}),
     "run_lazy_lookahead": Policy("run_lazy_lookahead", False, FAILURES),
@@ -573,8 +581,6 @@ class Frigg:
         cmd, events = self.sup.step(x, detections)
         if self.reactive is None:
             return cmd, events
-        from services.frigg_autonomy.reactive import ReactiveInputs
-
         ri = ReactiveInputs(x.t, x.nav, x.obstacle, tension_alarm, cmd, self.sup.leg_start, self.sup.uses_path_planning)
         reaction, revents = self.reactive.update(ri)
         for e in revents:
@@ -599,6 +605,4 @@ class Frigg:
 
 def reactive_action(behaviour: str) -> str:
     """The action name a reactive behaviour executes under (CableTension, ObstacleAvoidance), '' if none."""
-    from services.frigg_autonomy.reactive import BEHAVIOURS
-
     return str(getattr(BEHAVIOURS.get(behaviour), "action", "") or "")
