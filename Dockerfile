@@ -17,6 +17,7 @@ COPY pyproject.toml setup.py README.md ./
 COPY common ./common
 COPY services ./services
 COPY rov ./rov
+COPY planner ./planner
 # Editable, as the README installs it: the planner's optional C accelerator is then built in place, next
 # to the sources `python -m services.<name>` imports from /app. gcc is only needed for that build (without
 # it the install still succeeds and the planner runs its pure-Python path).

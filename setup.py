@@ -1,7 +1,7 @@
 """Build configuration beyond pyproject.toml: the planner's optional C accelerator.
 
 The extension is optional (setuptools' ``optional=True``): when it does not compile, the install goes
-on without it and the planner uses its pure-Python path (see services/frigg_autonomy/planner/accel.py).
+on without it and the planner uses its pure-Python backend (see planner/backend.py).
 """
 
 from setuptools import Extension, setup
@@ -9,8 +9,8 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension(
-            "services.frigg_autonomy.planner._accel",
-            ["services/frigg_autonomy/planner/_accel.c"],
+            "planner._accel",
+            ["planner/_accel.c"],
             optional=True,
             extra_compile_args=["-O2"],
         )

@@ -63,7 +63,8 @@ _CHECK = """
 import importlib, importlib.util, json, sys
 mods = sys.argv[1:]
 origins = {m: importlib.util.find_spec(m).origin for m in mods}
-accel = importlib.import_module("services.frigg_autonomy.planner.accel")
+accel = importlib.import_module("planner.backend" if __import__("os").path.isfile("planner/backend.py")
+                                else "services.frigg_autonomy.planner.accel")  # new layout, or an older checkout
 print(json.dumps({"origins": origins, "planner": accel.STATUS}))
 """
 

@@ -42,10 +42,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from services.frigg_autonomy.planner import accel  # noqa: E402
-from services.frigg_autonomy.planner import rov_tasks as rt  # noqa: E402
-from services.frigg_autonomy.planner import thesis_tables as tt  # noqa: E402
-from services.frigg_autonomy.planner.api import METHODS, load_task, plan_task  # noqa: E402
+from planner import backend  # noqa: E402
+from planner.api import METHODS, load_task, plan_task  # noqa: E402
+from services.frigg_autonomy.planning import rov_tasks as rt  # noqa: E402
+from services.frigg_autonomy.planning import thesis_tables as tt  # noqa: E402
 
 PDDL = ROOT / "tests" / "data" / "pddl"
 PAIRS = {  # name: (pyperplan search, pyperplan heuristic, our search, our heuristic)
@@ -264,7 +264,7 @@ def main() -> int:
         return 2
     if a.only_coverage:
         return 0 if coverage(60.0, a.coverage_tasks, a.pddl_root) else 1
-    print(f"our planner: {accel.STATUS}")
+    print(f"our planner: {backend.STATUS}")
     repeat = a.repeat
     thesis = list(THESIS)
     big = [] if a.quick else LARGER

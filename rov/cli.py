@@ -63,9 +63,9 @@ def _cmd_router(a: argparse.Namespace) -> int:
 
 
 def _cmd_plan(a: argparse.Namespace) -> int:
-    from services.frigg_autonomy.planner.api import METHODS, PlanningInputError, plan_files, resolve
-    from services.frigg_autonomy.planner.heuristics import HEURISTICS
-    from services.frigg_autonomy.planner.search import SEARCHES
+    from planner.api import METHODS, PlanningInputError, plan_files, resolve
+    from planner.heuristics import HEURISTICS
+    from planner.search import SEARCHES
 
     if a.list:
         print("searches:   " + " ".join(SEARCHES))
@@ -78,7 +78,7 @@ def _cmd_plan(a: argparse.Namespace) -> int:
     if not a.domain or not a.problem:
         print("error: rov plan needs DOMAIN and PROBLEM (or --list)", file=sys.stderr)
         return 2
-    from services.frigg_autonomy.planner.limits import Budget, LimitReached, process_limits
+    from planner.limits import Budget, LimitReached, process_limits
 
     try:
         search, heuristic, helpful, weight = resolve(a.search, a.heuristic, a.method, a.helpful, a.weight)
@@ -108,8 +108,8 @@ def _cmd_plan(a: argparse.Namespace) -> int:
 
 
 def _cmd_validate(a: argparse.Namespace) -> int:
-    from services.frigg_autonomy.planner.pddl_io import PlanningInputError
-    from services.frigg_autonomy.planner.validate import validate_files
+    from planner.pddl_io import PlanningInputError
+    from planner.validate import validate_files
 
     try:
         v = validate_files(a.domain, a.problem, a.plan)
@@ -204,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--heuristic", help="heuristic (see --list)")
     pl.add_argument("--method", help="a thesis preset: bfs, hps, ffs or hffs (explicit options override it)")
     pl.add_argument("--helpful", action="store_true", help="restrict successors to FF's helpful actions")
-    from services.frigg_autonomy.planner.limits import megabytes_arg, seconds_arg, weight_arg  # light: no numpy
+    from planner.limits import megabytes_arg, seconds_arg, weight_arg  # light: no numpy
 
     pl.add_argument("--weight", type=weight_arg, help="wastar weight W in f = g + W h, finite, >= 1 (default 5)")
     pl.add_argument("--time-limit", type=seconds_arg, metavar="SECONDS",

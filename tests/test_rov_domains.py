@@ -9,12 +9,12 @@ from typing import Any
 import pytest
 
 from common.scenario import load_scenario
-from services.frigg_autonomy.planner import accel
-from services.frigg_autonomy.planner import rov_tasks as rt
-from services.frigg_autonomy.planner import thesis_tables as tt
-from services.frigg_autonomy.planner.api import load_task, plan_task
-from services.frigg_autonomy.planner.heuristics import HEURISTICS, PURE_HEURISTICS
-from services.frigg_autonomy.planner.search import OPTIMAL, SEARCHES, USES_HELPFUL, SearchOptions
+from planner.api import load_task, plan_task
+from planner.backend import STATUS, PureBackend, default_backend
+from planner.heuristics import HEURISTICS
+from planner.search import OPTIMAL, SEARCHES, USES_HELPFUL, SearchOptions
+from services.frigg_autonomy.planning import rov_tasks as rt
+from services.frigg_autonomy.planning import thesis_tables as tt
 
 ROOT = Path(__file__).resolve().parents[1]
 TRANSIT_DEMO = ROOT / "scenarios" / "transit_demo.yaml"
@@ -172,7 +172,7 @@ def test_device_replacement_satisficing_methods_find_a_valid_plan(method: str) -
 
 def test_the_thesis_methods_on_device_replacement() -> None:
     """The presets as the thesis ran them (table 7.4: every method found the 18-step plan)."""
-    from services.frigg_autonomy.planner.api import METHODS as PRESETS
+    from planner.api import METHODS as PRESETS
 
     task = ground(rt.DEVICE_DOMAIN, rt.DEVICE_TABLE_7_3)
     for name, m in PRESETS.items():
@@ -414,10 +414,13 @@ def test_thesis_tables_are_consistent() -> None:
         assert set(table) == set(tt.METHOD_NAMES)
         assert all(row["plan_length"] == length for row in table.values())
     assert set(tt.METHOD_PRESETS) == {m.lower() for m in tt.METHOD_NAMES}
+    # derived from the planner's one table, planner.api.METHODS
+    assert tt.METHOD_PRESETS["hps"] == {"search": "wastar", "heuristic": "hadd", "helpful": False, "weight": 2.0}
+    assert tt.METHOD_PRESETS["hffs"] == {"search": "ehc", "heuristic": "hff", "helpful": True}
     assert tt.MISSION_START_7_2_1 == DEMO_START and tt.MISSION_END_7_2_1 == DEMO_END
 
 
-@pytest.mark.skipif(not accel.AVAILABLE, reason=f"C accelerator not in use: {accel.STATUS}")
+@pytest.mark.skipif(default_backend().name != "native", reason=f"C accelerator not in use: {STATUS}")
 @pytest.mark.parametrize(
     "problem",
     [
@@ -429,15 +432,12 @@ def test_thesis_tables_are_consistent() -> None:
     ],
     ids=lambda p: p[1].stem,
 )
-def test_c_accelerator_matches_pure_python_on_the_thesis_problems(problem, monkeypatch) -> None:
+def test_c_accelerator_matches_pure_python_on_the_thesis_problems(problem) -> None:
     """Same plan and the same expanded / generated / evaluated counts on both paths, every combination."""
     task = load_task(*problem)[0]
     for s, h, helpful in METHODS.values():
         runs = []
-        for registry, native in ((HEURISTICS, True), (PURE_HEURISTICS, False)):
-            with monkeypatch.context() as mp:
-                if not native:
-                    mp.setattr(accel, "AVAILABLE", False)
-                r = SEARCHES[s](task, registry[h](task), SearchOptions(helpful=helpful))
+        for b in (default_backend(), PureBackend()):
+            r = SEARCHES[s](task, b.heuristic(h, task), SearchOptions(helpful=helpful, backend=b))
             runs.append((r.solved, r.plan, r.expanded, r.generated, r.evaluated))
         assert runs[0] == runs[1], (s, h, helpful)

@@ -502,7 +502,7 @@ class LocalOps:
     # -------------------------------------------------------------- planning (the STATE job)
     def plan_steps(self) -> list[str]:
         """The sub-planner's plan for what is left, given the battery; PlanningFailed if none."""
-        from services.frigg_autonomy.planner import rov_tasks as rt
+        from services.frigg_autonomy.planning import rov_tasks as rt
 
         pend = [r for r in self.records if r.index not in self.deleted]
         if not [r for r in pend if r.name not in self.done]:

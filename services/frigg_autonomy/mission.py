@@ -287,16 +287,16 @@ class PlanOutcome:
 
 @lru_cache(maxsize=4)
 def _domain(path: str) -> object:
-    from services.frigg_autonomy.planner.pddl_io import parse_domain
+    from planner.pddl_io import parse_domain
 
     return parse_domain(path)
 
 
 def solve(domain_path: Path, problem_text: str, method: str, what: str) -> PlanOutcome:
     """Ground and plan one problem with a named method; PlanningFailed says why there is no plan."""
-    from services.frigg_autonomy.planner.api import METHODS, plan_task
-    from services.frigg_autonomy.planner.grounding import Unreachable, ground
-    from services.frigg_autonomy.planner.pddl_io import parse_problem_text
+    from planner.api import METHODS, plan_task
+    from planner.grounding import Unreachable, ground
+    from planner.pddl_io import parse_problem_text
 
     if method not in METHODS:
         raise PlanningFailed(f"unknown planning method {method!r}; choose from {', '.join(METHODS)}")
@@ -336,7 +336,7 @@ class GlobalPlan:
 
 def goal_reached(s: GlobalState) -> bool:
     """The global goal holds under the 1 m rule: launched, operation done, at the end in both planes."""
-    from services.frigg_autonomy.planner.rov_tasks import SAME_PLACE_M
+    from services.frigg_autonomy.planning.rov_tasks import SAME_PLACE_M
 
     p, e = s.position, _capped(s.end, s.depth_cap)
     return (
@@ -361,7 +361,7 @@ def plan_global(
     """Plan global navigation from ``s`` and map each step to an action. ``operation`` makes the
     Operation action (with its sub-planner); ``tracking`` (sonar / camera) names the Transit towards the
     target estimate after a detection."""
-    from services.frigg_autonomy.planner import rov_tasks as rt
+    from services.frigg_autonomy.planning import rov_tasks as rt
 
     target, end = _capped(s.target, s.depth_cap), _capped(s.end, s.depth_cap)
     symbols = rt.global_symbols(s.position, target, end)

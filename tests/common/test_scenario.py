@@ -146,7 +146,7 @@ def test_global_method_is_one_of_the_planner_presets():
     from typing import get_args
 
     from common.scenario import PlanningMethod
-    from services.frigg_autonomy.planner.api import METHODS
+    from planner.api import METHODS
 
     assert set(get_args(PlanningMethod)) == set(METHODS)
     assert parse_scenario(GOOD, "x").mission.global_method == "hps"

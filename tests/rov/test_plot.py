@@ -103,9 +103,7 @@ def test_rov_plot_command(tmp_path):
     assert (d / "report.md").exists() and (d / "states.png").exists()
     empty = tmp_path / "empty"
     empty.mkdir()
-    p = subprocess.run(
-        [sys.executable, "-m", "rov.cli", "plot", str(empty)], capture_output=True, text=True, cwd=ROOT
-    )
+    p = subprocess.run([sys.executable, "-m", "rov.cli", "plot", str(empty)], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 2 and "no mission log" in p.stderr
     with pytest.raises(PlotError):
         load_run(empty)

@@ -1,7 +1,8 @@
 """The planner's front door: parse, ground and search, with statistics and timings.
 
 ``plan_files`` runs on PDDL files; ``plan_task`` on a task built in Python. Searches and heuristics
-come from their registries; ``METHODS`` are the thesis's four methods as named presets.
+come from their registries; ``METHODS`` are the thesis's four methods as named presets. Both run on the
+speed backend chosen at import (``backend.default_backend()``: C or pure Python) unless given one.
 
 A time limit covers every phase ``plan_files`` runs (parsing, grounding, search), since grounding a big
 problem can take far longer than searching it; a memory limit bounds the growth of the process's
@@ -16,12 +17,13 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from services.frigg_autonomy.planner.grounding import Unreachable, ground
-from services.frigg_autonomy.planner.heuristics import HEURISTICS
-from services.frigg_autonomy.planner.limits import Budget, LimitReached
-from services.frigg_autonomy.planner.pddl_io import PlanningInputError, parse_domain, parse_problem
-from services.frigg_autonomy.planner.search import SEARCHES, USES_HELPFUL, SearchOptions
-from services.frigg_autonomy.planner.task import Task
+from planner.backend import Backend, default_backend
+from planner.grounding import Unreachable, ground
+from planner.heuristics import HEURISTICS
+from planner.limits import Budget, LimitReached
+from planner.pddl_io import PlanningInputError, parse_domain, parse_problem
+from planner.search import SEARCHES, USES_HELPFUL, SearchOptions
+from planner.task import Task
 
 
 @dataclass(frozen=True)
@@ -33,8 +35,9 @@ class Method:
     about: str
 
 
-#: The thesis's four methods (tables 7.2 and 7.4) as presets. The reasoning behind each mapping is in
-#: ``thesis_tables`` and docs/planner.md.
+#: The thesis's four methods (tables 7.2 and 7.4) as presets: the one table of them (Frigg's
+#: services/frigg_autonomy/planning/thesis_tables.py derives its METHOD_PRESETS from it). The reasoning
+#: behind each mapping is in that module's docstring and docs/planner.md.
 METHODS: dict[str, Method] = {
     "bfs": Method("breadth_first", "blind", False, 1.0, "BFS: breadth-first search, blind (optimal length)"),
     "hps": Method("wastar", "hadd", False, 2.0, "HPS: HSP's additive heuristic in weighted best-first, W = 2"),
@@ -104,18 +107,24 @@ def plan_task(
     *,
     memory_limit_mb: float | None = None,
     budget: Budget | None = None,
+    backend: Backend | None = None,
 ) -> PlanResult:
     """Search ``task``. Limits: ``time_limit_s`` and ``memory_limit_mb`` (None or inf: none), or a
     ``budget`` already running (plan_files passes its own, so the search gets what parsing and
-    grounding left). ValueError on a NaN or negative limit."""
+    grounding left). ValueError on a NaN or negative limit. ``backend``: the speed backend (default:
+    :func:`~planner.backend.default_backend`); every backend gives the same plan and counts."""
     t0 = time.perf_counter()
     if budget is None:
         budget = Budget(time_limit_s, memory_limit_mb)
+    if backend is None:
+        backend = default_backend()
     budget.enter("searching")
     clock = budget.clock if budget.limited else time.perf_counter
     try:
-        h = HEURISTICS[heuristic](task)
-        opts = SearchOptions(weight=weight, helpful=helpful, deadline=budget.search_deadline(), clock=clock)
+        h = backend.heuristic(heuristic, task)
+        opts = SearchOptions(
+            weight=weight, helpful=helpful, deadline=budget.search_deadline(), clock=clock, backend=backend
+        )
         r = SEARCHES[search](task, h, opts)
     except LimitReached as exc:  # from a caller's signal handler (rov plan), raised mid-search
         kind, progress = exc.kind, exc.progress
@@ -190,10 +199,11 @@ def plan_files(
     *,
     memory_limit_mb: float | None = None,
     budget: Budget | None = None,
+    backend: Backend | None = None,
 ) -> PlanResult:
-    """Parse, ground and search, all within ``time_limit_s`` and ``memory_limit_mb`` (or ``budget``).
-    PlanningInputError on bad input, ValueError on a NaN or negative limit; a limit that runs out gives
-    an unsolved result naming the phase."""
+    """Parse, ground and search, all within ``time_limit_s`` and ``memory_limit_mb`` (or ``budget``), on
+    ``backend`` (default: the one chosen at import). PlanningInputError on bad input, ValueError on a NaN
+    or negative limit; a limit that runs out gives an unsolved result naming the phase."""
     t0 = time.perf_counter()
     if budget is None:
         budget = Budget(time_limit_s, memory_limit_mb)
@@ -214,7 +224,7 @@ def plan_files(
         budget.stopped = True
         r = PlanResult(False, reason=reason, search=search, heuristic=heuristic, helpful=helpful)
     else:
-        r = plan_task(task, search, heuristic, helpful, weight, budget=budget)
+        r = plan_task(task, search, heuristic, helpful, weight, budget=budget, backend=backend)
     r.parse_time_s, r.ground_time_s = tp, tg
     r.total_time_s = time.perf_counter() - t0
     return r
@@ -222,8 +232,10 @@ def plan_files(
 
 __all__ = [
     "METHODS",
+    "Backend",
     "Budget",
     "LimitReached",
+    "Method",
     "PlanResult",
     "PlanningInputError",
     "load_task",

@@ -1,9 +1,9 @@
-/* Optional C accelerator for the STRIPS planner (services/frigg_autonomy/planner).
+/* Optional C accelerator for the STRIPS planner (the top-level package planner/).
  *
  * Why: the pure-Python planner spends most of its heuristic-search time in the relaxed exploration
  * (hmax / hadd / hff per state) and breadth-first spends it in per-successor Python code. This module
  * does exactly the same computations over flat int arrays, so values, helpful actions, plans and
- * counts are identical to the Python path (tests compare both). It is optional: accel.py falls back
+ * counts are identical to the Python path (tests compare both). It is optional: backend.py falls back
  * to pure Python when it is missing or when ROV_PLANNER_PURE=1.
  *
  * Contents:
@@ -905,7 +905,7 @@ static PyGetSetDef Tables_getset[] = {{"n_facts", (getter)Tables_get_n_facts, NU
                                       {NULL, NULL, NULL, NULL, NULL}};
 
 static PyTypeObject TablesType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "services.frigg_autonomy.planner._accel.Tables",
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "planner._accel.Tables",
     .tp_basicsize = sizeof(Tables),
     .tp_dealloc = (destructor)Tables_dealloc,
     .tp_flags = Py_TPFLAGS_DEFAULT,
@@ -1041,7 +1041,7 @@ static PyMethodDef Evaluator_methods[] = {
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject EvaluatorType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "services.frigg_autonomy.planner._accel.Evaluator",
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "planner._accel.Evaluator",
     .tp_basicsize = sizeof(Evaluator),
     .tp_dealloc = (destructor)Evaluator_dealloc,
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
@@ -1055,7 +1055,7 @@ static PyTypeObject EvaluatorType = {
 /* ------------------------------------------------------------------ module */
 
 static struct PyModuleDef accel_module = {PyModuleDef_HEAD_INIT, "_accel",
-                                          "C accelerator for the STRIPS planner (optional; see accel.py)", -1,
+                                          "C accelerator for the STRIPS planner (optional; see planner/backend.py)", -1,
                                           NULL, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__accel(void) {

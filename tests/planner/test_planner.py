@@ -13,13 +13,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.frigg_autonomy.planner import accel
-from services.frigg_autonomy.planner.api import load_task, plan_files, plan_task, resolve
-from services.frigg_autonomy.planner.heuristics import HEURISTICS, NATIVE_HEURISTICS, PURE_HEURISTICS
-from services.frigg_autonomy.planner.pddl_io import PlanningInputError, parse_domain, parse_problem
-from services.frigg_autonomy.planner.search import OPTIMAL, SEARCHES, USES_HELPFUL, SearchOptions
-from services.frigg_autonomy.planner.task import Action, Operator, bits, build_task
-from services.frigg_autonomy.planner.validate import parse_plan_text, validate
+from planner.api import load_task, plan_files, plan_task, resolve
+from planner.backend import STATUS, PureBackend, default_backend
+from planner.heuristics import HEURISTICS
+from planner.pddl_io import PlanningInputError, parse_domain, parse_problem
+from planner.search import OPTIMAL, SEARCHES, USES_HELPFUL, SearchOptions
+from planner.task import Action, Operator, bits, build_task
+from planner.validate import parse_plan_text, validate
 from tests.conftest import ROOT
 
 #: IPC tasks as distributed with pyperplan's benchmarks, the ones these tests use (tests/data/pddl/README.md).
@@ -281,9 +281,9 @@ def test_random_tasks(task):
 
 
 def _bfs_pair(task, wide: int, numpy_from: int, monkeypatch) -> tuple:
-    from services.frigg_autonomy.planner import search as search_mod
-    from services.frigg_autonomy.planner import task as task_mod
-    from services.frigg_autonomy.planner.heuristics import Blind
+    from planner import search as search_mod
+    from planner import task as task_mod
+    from planner.heuristics import Blind
 
     monkeypatch.setattr(search_mod, "WIDE_LAYER", wide)
     monkeypatch.setattr(task_mod, "NUMPY_FROM", numpy_from)
@@ -335,23 +335,23 @@ def test_layered_bfs_matches_fifo_ipc(name, monkeypatch):
 
 # ------------------------------------------------------------------ C accelerator against pure Python
 
-needs_accel = pytest.mark.skipif(not accel.AVAILABLE, reason=f"C accelerator not in use: {accel.STATUS}")
+#: The backend in use (native unless ROV_PLANNER_PURE=1 or the extension is not built) and the reference.
+BACKEND, PURE = default_backend(), PureBackend()
+needs_accel = pytest.mark.skipif(BACKEND.name != "native", reason=f"C accelerator not in use: {STATUS}")
 
 
-def _outcome(task, s: str, h: str, helpful: bool, native: bool, monkeypatch) -> tuple:
-    """One search on one path: native (C heuristics, successors, breadth-first) or pure Python."""
-    registry = HEURISTICS if native else PURE_HEURISTICS
-    with monkeypatch.context() as mp:
-        if not native:
-            mp.setattr(accel, "AVAILABLE", False)
-        r = SEARCHES[s](task, registry[h](task), SearchOptions(helpful=helpful))
+def _outcome(task, s: str, h: str, helpful: bool, native: bool) -> tuple:
+    """One search on one backend: native (C heuristics, successors, breadth-first) or pure Python."""
+    b = BACKEND if native else PURE
+    r = SEARCHES[s](task, b.heuristic(h, task), SearchOptions(helpful=helpful, backend=b))
     return r.solved, r.plan, r.expanded, r.generated, r.evaluated, r.reason
 
 
 def _same_heuristics(task, states) -> None:
-    """Every relaxed heuristic gives the same value and helpful actions on both paths."""
+    """Every relaxed heuristic gives the same value and helpful actions on both backends."""
     for name in ("hmax", "hadd", "hff"):
-        c, p = NATIVE_HEURISTICS[name](task), PURE_HEURISTICS[name](task)
+        c, p = BACKEND.heuristic(name, task), PURE.heuristic(name, task)
+        assert type(c) is not type(p)
         for st_ in states:
             assert c(st_) == p(st_), (name, task.describe(st_))
             if name == "hff":
@@ -374,21 +374,17 @@ def _some_states(task, limit: int) -> list[int]:
 
 @needs_accel
 @pytest.mark.parametrize("name", SAMPLE)
-def test_native_heuristics_and_searches_match_pure_on_ipc(name, grounded, monkeypatch):
+def test_native_heuristics_and_searches_match_pure_on_ipc(name, grounded):
     task = grounded[name][0]
     _same_heuristics(task, _some_states(task, 300))
     for s, h, helpful in combos():
-        assert _outcome(task, s, h, helpful, True, monkeypatch) == _outcome(task, s, h, helpful, False, monkeypatch), (
-            s,
-            h,
-            helpful,
-        )
+        assert _outcome(task, s, h, helpful, True) == _outcome(task, s, h, helpful, False), (s, h, helpful)
 
 
 @needs_accel
 def test_native_successors_match_pure(grounded):
     for task, _, _ in grounded.values():
-        fast = task.successor_fn()
+        fast = BACKEND.successors(task)
         for s in _some_states(task, 200):
             assert fast(s) == task.successors(s)
 
@@ -399,14 +395,10 @@ def test_native_successors_match_pure(grounded):
 def test_native_matches_pure_on_random_tasks(task):
     states = range(1 << len(task.facts)) if len(task.facts) <= 8 else _some_states(task, 256)
     _same_heuristics(task, states)
-    fast = task.successor_fn()
+    fast = BACKEND.successors(task)
     assert all(fast(s) == task.successors(s) for s in states)
-    mp = pytest.MonkeyPatch()
-    try:
-        for s, h, helpful in combos():
-            assert _outcome(task, s, h, helpful, True, mp) == _outcome(task, s, h, helpful, False, mp), (s, h, helpful)
-    finally:
-        mp.undo()
+    for s, h, helpful in combos():
+        assert _outcome(task, s, h, helpful, True) == _outcome(task, s, h, helpful, False), (s, h, helpful)
 
 
 @st.composite
@@ -431,23 +423,19 @@ def test_native_matches_pure_on_tasks_of_more_than_64_facts(task):
     assert len(task.facts) > 64
     states = _some_states(task, 256)
     _same_heuristics(task, states)
-    fast = task.successor_fn()
+    fast = BACKEND.successors(task)
     assert all(fast(s) == task.successors(s) for s in states)
-    mp = pytest.MonkeyPatch()
-    try:
-        for s, h, helpful in combos():
-            assert _outcome(task, s, h, helpful, True, mp) == _outcome(task, s, h, helpful, False, mp), (s, h, helpful)
-    finally:
-        mp.undo()
+    for s, h, helpful in combos():
+        assert _outcome(task, s, h, helpful, True) == _outcome(task, s, h, helpful, False), (s, h, helpful)
 
 
 @needs_accel
 @pytest.mark.parametrize("name", ["depot/task02", "elevators/task02"])
-def test_native_matches_pure_on_ipc_tasks_of_more_than_64_facts(name, monkeypatch):
+def test_native_matches_pure_on_ipc_tasks_of_more_than_64_facts(name):
     task, *_ = load_task(*files(name))
     assert len(task.facts) > 64
     _same_heuristics(task, _some_states(task, 200))
-    fast = task.successor_fn()
+    fast = BACKEND.successors(task)
     assert all(fast(s) == task.successors(s) for s in _some_states(task, 200))
     for s, h, helpful in [
         ("gbfs", "hff", False),
@@ -455,32 +443,33 @@ def test_native_matches_pure_on_ipc_tasks_of_more_than_64_facts(name, monkeypatc
         ("ehc", "hff", True),
         ("wastar", "hadd", False),
     ]:
-        assert _outcome(task, s, h, helpful, True, monkeypatch) == _outcome(task, s, h, helpful, False, monkeypatch)
+        assert _outcome(task, s, h, helpful, True) == _outcome(task, s, h, helpful, False)
 
 
 @needs_accel
 def test_native_tables_reject_bad_input():
     task = build_task("t", ["a"], ["b"], [Action("(go)", ("a",), ("b",), ("a",))])
-    h = NATIVE_HEURISTICS["hff"](task)
+    h = BACKEND.heuristic("hff", task)
+    ext = BACKEND.ext  # the C extension planner._accel
     assert h(task.init) == 1 and h(task.goal) == 0
     with pytest.raises(ValueError, match="non-negative"):
         h(-1)
     with pytest.raises(TypeError, match="int bit set"):
         h("a")
     with pytest.raises(ValueError, match=r"operator 0: \.add has fact 5 beyond the task's 2 facts"):
-        accel.native.Tables(2, [Operator("(x)", 1, 0, 1 << 5, 0)], 2, 0)
+        ext.Tables(2, [Operator("(x)", 1, 0, 1 << 5, 0)], 2, 0)
     with pytest.raises(ValueError, match=r"operator 0: \.pre is not a bit set"):
-        accel.native.Tables(2, [Operator("(x)", -1, 0, 1, 0)], 2, 0)
+        ext.Tables(2, [Operator("(x)", -1, 0, 1, 0)], 2, 0)
     with pytest.raises(AttributeError):
-        accel.native.Tables(2, ["not an operator"], 2, 0)
+        ext.Tables(2, ["not an operator"], 2, 0)
     with pytest.raises(RuntimeError, match="not called"):
-        accel.native.Tables.__new__(accel.native.Tables).successors(0)
+        ext.Tables.__new__(ext.Tables).successors(0)
     with pytest.raises(ValueError, match="kind must be"):
-        accel.native.Evaluator(accel.tables(task), 9)
+        ext.Evaluator(BACKEND.tables(task), 9)
     big = build_task("big", ["f0"], ["f99"], [Action(f"(s{i})", (f"f{i}",), (f"f{i + 1}",)) for i in range(99)])
     with pytest.raises(ValueError, match="beyond the task's facts"):
-        NATIVE_HEURISTICS["hadd"](big)(1 << 200)
-    assert NATIVE_HEURISTICS["hadd"](big)(big.init) == 99  # a chain: f_k costs k
+        BACKEND.heuristic("hadd", big)(1 << 200)
+    assert BACKEND.heuristic("hadd", big)(big.init) == 99  # a chain: f_k costs k
 
 
 def test_a_searched_task_still_copies_and_pickles():
@@ -494,13 +483,40 @@ def test_a_searched_task_still_copies_and_pickles():
 
 
 def test_pure_fallback_is_forced_by_the_environment():
+    d, p = files("blocks/task01")
     code = (
-        "from services.frigg_autonomy.planner import accel, heuristics, search; "
-        "from services.frigg_autonomy.planner.rov_tasks import GLOBAL_DOMAIN, GLOBAL_TABLE_7_1; "
-        "from services.frigg_autonomy.planner.api import plan_files; "
-        "r = plan_files(GLOBAL_DOMAIN, GLOBAL_TABLE_7_1, 'breadth_first', 'blind'); "
-        "print(accel.AVAILABLE, heuristics.HEURISTICS['hff'] is heuristics.HFF, r.solved, r.length)"
+        "from planner import backend, heuristics; "
+        "from planner.api import plan_files; "
+        f"r = plan_files({str(d)!r}, {str(p)!r}, 'breadth_first', 'blind'); "
+        "b = backend.default_backend(); "
+        "print(b.name, b.heuristics['hff'] is heuristics.HFF, r.solved, r.length, backend.STATUS == b.status)"
     )
     env = {**__import__("os").environ, "ROV_PLANNER_PURE": "1"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, check=True)
-    assert out.stdout.split() == ["False", "True", "True", "6"]
+    assert out.stdout.split() == ["pure", "True", "True", "6", "True"]
+
+
+def test_the_backend_is_chosen_once_and_injected():
+    """The factory picks native or pure; plan_task uses the default unless given one, with the same result."""
+    from planner.backend import NativeBackend, load_backend
+
+    assert default_backend() is BACKEND and BACKEND.status == STATUS
+    assert isinstance(load_backend(pure=True), PureBackend)
+    if BACKEND.name == "native":
+        assert isinstance(BACKEND, NativeBackend)
+    task, *_ = load_task(*files("blocks/task01"))
+    runs = [plan_task(task, "gbfs", "hff", True, backend=b) for b in (None, BACKEND, PURE)]
+    assert len({(tuple(r.plan), r.expanded, r.generated, r.evaluated) for r in runs}) == 1
+
+
+def test_the_planner_imports_without_the_services():
+    """planner/ is a package of its own: importing and running it loads nothing of services, rov or common,
+    and ``import planner.limits`` (the CLI's argument checks) stays light."""
+    code = (
+        "import sys, planner.limits; light = 'numpy' not in sys.modules and 'planner.api' not in sys.modules; "
+        "import planner; r = planner.plan_task(planner.build_task('t', ['a'], ['b'], [planner.Action('(go)', ('a',), "
+        "('b',), ('a',))])); "
+        "print(light, r.plan, sorted({m.split('.')[0] for m in sys.modules} & {'services', 'rov', 'common', 'zenoh'}))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert out.stdout.split() == ["True", "['(go)']", "[]"], out.stderr

@@ -16,22 +16,24 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 
+from planner import api, grounding, pddl_io
+from planner import search as search_mod
+from planner import task as task_mod
+from planner.api import plan_files, plan_task, resolve
+from planner.backend import STATUS, PureBackend, default_backend
+from planner.heuristics import Blind
+from planner.limits import Budget, LimitReached, process_limits
+from planner.pddl_io import PlanningInputError, parse_domain
+from planner.task import Action, build_task
+from planner.validate import validate_files
 from rov.cli import build_parser
-from services.frigg_autonomy.planner import accel, api, grounding, pddl_io
-from services.frigg_autonomy.planner import search as search_mod
-from services.frigg_autonomy.planner import task as task_mod
-from services.frigg_autonomy.planner.api import plan_files, plan_task, resolve
-from services.frigg_autonomy.planner.heuristics import PURE_HEURISTICS, Blind
-from services.frigg_autonomy.planner.limits import Budget, LimitReached, process_limits
-from services.frigg_autonomy.planner.pddl_io import PlanningInputError, parse_domain
-from services.frigg_autonomy.planner.task import Action, build_task
-from services.frigg_autonomy.planner.validate import validate_files
 from tests.conftest import ROOT
-from tests.test_planner import DOMAIN, PROBLEM, wider_tasks
+from tests.planner.test_planner import DOMAIN, PROBLEM, wider_tasks
 
 DATA = ROOT / "tests" / "data" / "pddl"
 BENCH = ROOT / "bench" / "planner_vs_pyperplan.py"
-GLOBAL = ROOT / "services" / "frigg_autonomy" / "planner" / "domains"
+TEST_PLANNER = ROOT / "tests" / "planner" / "test_planner.py"
+BLOCKS = DATA / "blocks"
 TASK_NAME = re.compile(r"""["'](\w+)/(task\d\d)["']""")
 
 
@@ -66,15 +68,15 @@ def _named_tasks(*sources: Path) -> set[str]:
 def test_the_ipc_tasks_the_tests_and_bench_use_are_in_the_repository():
     """A clone alone runs the tests: every task they name is under tests/data/pddl, nothing is read from
     beside the repository, and the folder holds only what is used (plus its README)."""
-    from tests import test_planner
+    from tests.planner import test_planner
 
     bench = _load_bench()
     for pddl in (test_planner.PDDL, bench.PDDL):
         assert pddl.resolve() == DATA.resolve()
-    for src in (ROOT / "tests" / "test_planner.py", BENCH):
+    for src in (TEST_PLANNER, BENCH):
         text = src.read_text()
         assert not re.search(r"ROOT\.parent|\.\./shared|\"shared\" / ", text), src
-    used = _named_tasks(ROOT / "tests" / "test_planner.py", BENCH, Path(__file__))
+    used = _named_tasks(TEST_PLANNER, BENCH, Path(__file__))
     assert {*test_planner.SAMPLE, *bench.SMALL, *bench.LARGER} <= used
     for name in used:
         for f in (*test_planner.files(name), *bench.task_files(name)):
@@ -171,8 +173,8 @@ def test_bad_numbers_are_refused_by_argparse_naming_the_option(option, value, ca
 def test_inf_means_no_limit_and_the_api_refuses_nan():
     a = build_parser().parse_args(["plan", "d", "p", "--time-limit", "inf", "--memory-limit", "inf", "--weight", "2"])
     assert (a.time_limit, a.memory_limit, a.weight) == (math.inf, math.inf, 2.0)
-    d, p = GLOBAL / "global_navigation.pddl", GLOBAL / "global_navigation_table_7_1.pddl"
-    r = plan_files(d, p, time_limit_s=math.inf, memory_limit_mb=math.inf)
+    d, p = BLOCKS / "domain.pddl", BLOCKS / "task01.pddl"
+    r = plan_files(d, p, "breadth_first", "blind", time_limit_s=math.inf, memory_limit_mb=math.inf)
     assert r.solved and r.length == 6 and (r.limit, r.phase) == ("", "")
     for bad in ({"time_limit_s": math.nan}, {"time_limit_s": -1.0}, {"memory_limit_mb": math.nan}):
         with pytest.raises(ValueError, match="non-negative"):
@@ -183,8 +185,7 @@ def test_inf_means_no_limit_and_the_api_refuses_nan():
 
 
 def test_rov_plan_exits_2_on_a_nan_time_limit():
-    r = rov("plan", str(GLOBAL / "global_navigation.pddl"), str(GLOBAL / "global_navigation_table_7_1.pddl"),
-            "--time-limit", "nan")  # fmt: skip
+    r = rov("plan", str(BLOCKS / "domain.pddl"), str(BLOCKS / "task01.pddl"), "--time-limit", "nan")
     assert r.returncode == 2 and "argument --time-limit: must be a positive number of seconds" in r.stderr
 
 
@@ -287,7 +288,7 @@ def test_the_address_space_cap_turns_a_big_allocation_into_memory_error():
     """In a fresh process (the cap is process-wide): under process_limits(memory 50 MB) a 1 GB allocation
     fails, and the previous limit is back afterwards."""
     code = (
-        "import resource; from services.frigg_autonomy.planner.limits import process_limits\n"
+        "import resource; from planner.limits import process_limits\n"
         "before = resource.getrlimit(resource.RLIMIT_AS)\n"
         "with process_limits(None, 50):\n"
         "    try:\n        bytearray(1 << 30); print('allocated')\n"
@@ -352,42 +353,33 @@ def _combo_id(c: tuple[str, str, bool]) -> str:
 
 
 PATHS = [
-    pytest.param(True, id="C", marks=pytest.mark.skipif(not accel.AVAILABLE, reason=accel.STATUS)),
-    pytest.param(False, id="pure"),
-]
+    pytest.param(default_backend(), id="C",
+                 marks=pytest.mark.skipif(default_backend().name != "native", reason=STATUS)),
+    pytest.param(PureBackend(), id="pure"),
+]  # fmt: skip
 
 
-def _pure(monkeypatch) -> None:
-    monkeypatch.setattr(accel, "AVAILABLE", False)
-    monkeypatch.setattr(api, "HEURISTICS", PURE_HEURISTICS)
-
-
-@pytest.mark.parametrize("native", PATHS)
+@pytest.mark.parametrize("backend", PATHS)
 @pytest.mark.parametrize("combo", SEARCH_COMBOS, ids=_combo_id)
-def test_every_search_stops_at_the_time_limit_on_both_paths(combo, native, monkeypatch):
-    if not native:
-        _pure(monkeypatch)
+def test_every_search_stops_at_the_time_limit_on_both_paths(combo, backend):
     t0 = time.perf_counter()
-    r = plan_task(trap(), *combo, time_limit_s=0.3)
+    r = plan_task(trap(), *combo, time_limit_s=0.3, backend=backend)
     assert (r.solved, r.limit, r.phase) == (False, "time", "searching"), r.reason
     assert re.fullmatch(r"time limit 0.3 s reached while searching \(\d+ states expanded\)", r.reason)
     assert time.perf_counter() - t0 < 1.5
 
 
-@pytest.mark.parametrize("native", PATHS)
+@pytest.mark.parametrize("backend", PATHS)
 @pytest.mark.parametrize("combo", [("breadth_first", "blind", False), ("astar", "blind", False)], ids=_combo_id)
-def test_searches_stop_at_the_memory_limit_on_both_paths(combo, native, monkeypatch):
-    if not native:
-        _pure(monkeypatch)
-    r = plan_task(trap(), *combo, time_limit_s=60, memory_limit_mb=25)
+def test_searches_stop_at_the_memory_limit_on_both_paths(combo, backend):
+    r = plan_task(trap(), *combo, time_limit_s=60, memory_limit_mb=25, backend=backend)
     assert (r.solved, r.limit, r.phase) == (False, "memory", "searching"), r.reason
     assert r.reason.startswith("memory limit 25 MB reached while searching (") and r.search_time_s < 30
 
 
-def test_pure_breadth_first_reads_the_clock_within_wide_layers(monkeypatch):
+def test_pure_breadth_first_reads_the_clock_within_wide_layers():
     """A layer can hold millions of states; under a deadline it is expanded LAYER_CHUNK states at a time,
     so the limit is not overrun by a whole layer."""
-    _pure(monkeypatch)
     task = trap()
     sizes: list[int] = []
     expand = task.expand_layer
@@ -398,7 +390,7 @@ def test_pure_breadth_first_reads_the_clock_within_wide_layers(monkeypatch):
 
     task.expand_layer = counting  # type: ignore[method-assign]
     t0 = time.perf_counter()
-    r = plan_task(task, "breadth_first", "blind", time_limit_s=1.0)
+    r = plan_task(task, "breadth_first", "blind", time_limit_s=1.0, backend=PureBackend())
     assert r.limit == "time" and time.perf_counter() - t0 < 2.5
     assert max(sizes) <= search_mod.LAYER_CHUNK < r.expanded
 

@@ -9,7 +9,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from services.frigg_autonomy.planner.pddl_io import Domain, Problem, parse_domain, parse_problem, read_text_file
+from planner.pddl_io import Domain, Problem, parse_domain, parse_problem, read_text_file
 
 Fact = tuple[str, tuple[str, ...]]
 

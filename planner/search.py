@@ -4,6 +4,10 @@ Every search is ``fn(task, heuristic, options) -> SearchResult``. Ties break on 
 (a counter in the open list), so a run is deterministic. Counting follows pyperplan so the numbers
 compare: ``expanded`` counts states taken off the open list for expansion (the goal state included),
 ``generated`` the successors produced, ``evaluated`` the heuristic calls.
+
+The speed backend (planner.backend: C or pure Python) comes in ``SearchOptions.backend``: the searches
+take their successor function and breadth-first search from it and never choose one themselves. With no
+backend (None) they run the pure-Python path, the task's own :meth:`Task.successors`.
 """
 
 from __future__ import annotations
@@ -17,10 +21,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from itertools import filterfalse
 from operator import indexOf
+from typing import TYPE_CHECKING
 
-from services.frigg_autonomy.planner import accel
-from services.frigg_autonomy.planner.heuristics import Heuristic
-from services.frigg_autonomy.planner.task import Operator, Task
+from planner.heuristics import Heuristic
+from planner.task import Operator, Task
+
+if TYPE_CHECKING:
+    from planner.backend import Backend
 
 INF = math.inf
 
@@ -33,6 +40,8 @@ class SearchOptions:
     #: What the deadline checks read: time.perf_counter, or a Budget's clock, which jumps past any
     #: deadline when memory runs out (the search then stops as at a deadline, its counts kept).
     clock: Callable[[], float] = time.perf_counter
+    #: Successors and breadth-first search from this backend (planner.backend); None: pure Python.
+    backend: Backend | None = None
 
 
 @dataclass
@@ -64,20 +73,19 @@ WIDE_LAYER = 24
 LAYER_CHUNK = 4096
 
 
+def _successor_fn(task: Task, opt: SearchOptions) -> Callable[[int], list[tuple[Operator, int]]]:
+    """The backend's successor function for ``task`` (the C one: same order, no index to build), or
+    :meth:`Task.successors` without a backend. Searches fetch it once per run."""
+    return task.successors if opt.backend is None else opt.backend.successors(task)
+
+
 def breadth_first(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
-    """Blind breadth-first search with duplicate detection, optimal in plan length: the C accelerator's
-    FIFO search when it is in use, else :func:`breadth_first_layered`. Both equal
-    :func:`breadth_first_fifo` in plan, expanded and generated."""
-    if accel.AVAILABLE:
-        return breadth_first_native(task, h, opt)
-    return breadth_first_layered(task, h, opt)
-
-
-def breadth_first_native(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
-    """The FIFO search run in C over uint64 word states with a C hash set (accel.tables)."""
-    solved, via, expanded, generated, reason = accel.tables(task).breadth_first(task.init, opt.deadline, opt.clock)
-    ops = task.operators
-    return SearchResult(solved, [ops[o].name for o in via], expanded, generated, 0, reason)
+    """Blind breadth-first search with duplicate detection, optimal in plan length: the backend's (the C
+    FIFO search, or :func:`breadth_first_layered` in pure Python; the latter without a backend). Both
+    equal :func:`breadth_first_fifo` in plan, expanded and generated."""
+    if opt.backend is None:
+        return breadth_first_layered(task, h, opt)
+    return opt.backend.breadth_first(task, h, opt)
 
 
 def breadth_first_layered(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
@@ -216,7 +224,7 @@ def _best_first(task: Task, h: Heuristic, opt: SearchOptions, weight: float | No
     tie = 0
     first = h0 if weight is None else weight * h0
     open_: list[tuple[float, float, int, int, int]] = [(first, h0, 0, 0, task.init)]
-    pop, push, succ = heapq.heappop, heapq.heappush, task.successor_fn()
+    pop, push, succ = heapq.heappop, heapq.heappush, _successor_fn(task, opt)
     goal, gneg, deadline, clock = task.goal, task.goal_neg, opt.deadline, opt.clock
     get_g = g_of.get
     helpful = h.helpful
@@ -277,7 +285,7 @@ def ehc(task: Task, h: Heuristic, opt: SearchOptions) -> SearchResult:
     state of strictly smaller h, commit, repeat. On a dead end, fall back as FF does to a complete
     best-first search (weighted A*, W = 5) from the initial state. Each breadth-first episode keeps
     parent links, so the path is only built for the state it commits to."""
-    succ_fn, helpful_fn, use_helpful = task.successor_fn(), h.helpful, opt.helpful
+    succ_fn, helpful_fn, use_helpful = _successor_fn(task, opt), h.helpful, opt.helpful
     goal, gneg, deadline, clock = task.goal, task.goal_neg, opt.deadline, opt.clock
     s = task.init
     hs = h(s)

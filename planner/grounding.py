@@ -6,10 +6,10 @@ follows what can happen rather than every type-correct combination of objects, w
 pyperplan spends minutes on freecell. Static predicates are evaluated here and vanish from the task;
 a backward relevance pass then drops operators and effects that cannot matter for the goal.
 
-A :class:`~services.frigg_autonomy.planner.limits.Budget` bounds the work: a problem can have millions
-of bindings (35 objects and 4 parameters: 1.5 million), so the join counts down candidate facts and
-complete bindings and checks the budget every ``CHECK_EVERY`` of them, raising LimitReached with how far
-it got. Without a budget the countdown never reaches zero.
+A :class:`~planner.limits.Budget` bounds the work: a problem can have millions of bindings (35 objects
+and 4 parameters: 1.5 million), so the join counts down candidate facts and complete bindings and checks
+the budget every ``CHECK_EVERY`` of them, raising LimitReached with how far it got. Without a budget the
+countdown never reaches zero.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from itertools import product
 from math import prod
 from operator import attrgetter, itemgetter, or_
 
-from services.frigg_autonomy.planner.limits import Budget, LimitReached
-from services.frigg_autonomy.planner.pddl_io import Atom, Domain, Equality, Problem
-from services.frigg_autonomy.planner.task import Operator, Task, bits
+from planner.limits import Budget, LimitReached
+from planner.pddl_io import Atom, Domain, Equality, Problem
+from planner.task import Operator, Task, bits
 
 Fact = tuple[str, tuple[str, ...]]
 

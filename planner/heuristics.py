@@ -19,6 +19,10 @@ so both the set-up and the per-call constant matter as much as the inner loops. 
 - hadd's costs are integers that only grow along the queue, so a bucket queue replaces the heap;
 - hff marks "true at layer i" with one int per fact instead of a set per layer, and its helpful actions
   are computed only when asked for.
+
+These are the pure-Python classes; the C-evaluated hmax, hadd and hff (same values, same helpful
+actions) are made by planner.backend.NativeBackend, and a search gets its heuristic from the backend
+in use (``backend.heuristic(name, task)``).
 """
 
 from __future__ import annotations
@@ -28,8 +32,7 @@ from functools import reduce
 from operator import or_
 from typing import Protocol
 
-from services.frigg_autonomy.planner import accel
-from services.frigg_autonomy.planner.task import Operator, Task, bits, mask_of
+from planner.task import Operator, Task, bits, mask_of
 
 INF = math.inf
 _BIG = 1 << 62  # "unreached" for int arrays: above any real cost or layer, and int-int comparisons
@@ -390,47 +393,7 @@ class HFF(_Relaxed):
         return self._helpful
 
 
-#: The pure-Python heuristics (always available; the reference the C ones are tested against).
-PURE_HEURISTICS: dict[str, type] = {"blind": Blind, "hmax": HMax, "hadd": HAdd, "hff": HFF}
-#: The same heuristics evaluated by the C accelerator (empty when it is not in use): identical values and
-#: helpful actions, over the task's flat arrays (accel.tables).
-NATIVE_HEURISTICS: dict[str, type] = {}
-
-if accel.AVAILABLE:
-    assert accel.native is not None
-
-    class _Native(accel.native.Evaluator):  # type: ignore[name-defined,misc]
-        """Base of the C-evaluated heuristics: calling the object runs C directly (no Python frame)."""
-
-        name = "native"
-        admissible = False
-        kind = 0
-
-        def __init__(self, task: Task) -> None:
-            super().__init__(accel.tables(task), self.kind)
-            self.task = task
-
-        def helpful(self, state: int) -> list[Operator] | None:
-            return None
-
-    class NativeHMax(_Native):
-        name = "hmax"
-        admissible = True
-        kind = 1
-
-    class NativeHAdd(_Native):
-        name = "hadd"
-        kind = 2
-
-    class NativeHFF(_Native):
-        name = "hff"
-        kind = 3
-
-        def helpful(self, state: int) -> list[Operator] | None:
-            ops = self.task.operators
-            return [ops[o] for o in self.helpful_indices(state)]
-
-    NATIVE_HEURISTICS.update(hmax=NativeHMax, hadd=NativeHAdd, hff=NativeHFF)
-
-#: The registry the searches and the CLI use: the C heuristics where available, else pure Python.
-HEURISTICS: dict[str, type] = {**PURE_HEURISTICS, **NATIVE_HEURISTICS}
+#: The heuristics by name: the registry the searches, the CLI and the backends use. These are the
+#: pure-Python classes (always available); planner.backend.NativeBackend evaluates hmax, hadd and hff in C
+#: under the same names, with identical values and helpful actions.
+HEURISTICS: dict[str, type] = {"blind": Blind, "hmax": HMax, "hadd": HAdd, "hff": HFF}

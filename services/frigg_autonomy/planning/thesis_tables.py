@@ -20,8 +20,8 @@ The four methods of tables 7.2 and 7.4, and what the thesis says about each (sec
 - HFFS, "Fast-forward Search with helpful actions": FFS where each state is expanded only with the actions
   the relaxed plan uses in its first step, which cuts branches.
 
-Recommended presets among searches breadth_first/gbfs/astar/wastar/ehc and heuristics blind/hmax/hadd/hff,
-in ``METHOD_PRESETS``:
+Recommended presets among searches breadth_first/gbfs/astar/wastar/ehc and heuristics blind/hmax/hadd/hff.
+They are defined once, as the planner's ``planner.api.METHODS``; ``METHOD_PRESETS`` below is derived from it:
 
 - bfs -> breadth_first, blind: matches the tables (most iterations, optimal) and the name. The text's
   eq. 2.6 would be wastar with a heuristic and W 2-10; that is available as wastar without a preset.
@@ -35,6 +35,8 @@ in ``METHOD_PRESETS``:
 from __future__ import annotations
 
 from typing import Any
+
+from planner.api import METHODS
 
 #: Table 7.1, global navigation: the plan every method found (section 7.1.1).
 TABLE_7_1_PLAN: list[str] = [
@@ -85,12 +87,12 @@ TABLE_7_4: dict[str, dict[str, float | int]] = {
     "HFFS": {"run_time_s": 0.07579731941223145, "iterations": 43, "plan_length": 18},
 }
 
-#: The methods by their thesis abbreviation -> the preset recommended above.
+#: The methods by their thesis abbreviation -> the preset recommended above, as ``plan_task`` keyword
+#: arguments, derived from ``planner.api.METHODS`` (the one table; the weight only where the search uses it).
 METHOD_PRESETS: dict[str, dict[str, Any]] = {
-    "bfs": {"search": "breadth_first", "heuristic": "blind", "helpful": False},
-    "hps": {"search": "wastar", "heuristic": "hadd", "helpful": False, "weight": 2.0},
-    "ffs": {"search": "ehc", "heuristic": "hff", "helpful": False},
-    "hffs": {"search": "ehc", "heuristic": "hff", "helpful": True},
+    name: {"search": m.search, "heuristic": m.heuristic, "helpful": m.helpful}
+    | ({"weight": m.weight} if m.search == "wastar" else {})
+    for name, m in METHODS.items()
 }
 
 #: Long names of the abbreviations, as in the captions of tables 7.2 and 7.4.

@@ -7,12 +7,10 @@ pyperplan uses. Operators carry both masks (for search) and index lists (for the
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from services.frigg_autonomy.planner import accel
 
 #: Up to this many successor buckets, scan them; beyond, walk the set bits of the state.
 SCAN_BUCKETS = 64
@@ -105,7 +103,7 @@ class Task:
     _always: _Bucket | None = field(default=None, repr=False)
     _scan: list[tuple[int, _Bucket]] | None = field(default=None, repr=False)
     _np: tuple | None = field(default=None, repr=False)
-    _native: object | None = field(default=None, repr=False, compare=False)  # accel.tables(self)
+    _native: object | None = field(default=None, repr=False, compare=False)  # backend.NativeBackend.tables
 
     def __post_init__(self) -> None:
         for op in self.operators:
@@ -147,11 +145,6 @@ class Task:
         state = self.__dict__.copy()
         state["_native"] = None
         return state
-
-    def successor_fn(self) -> Callable[[int], list[tuple[Operator, int]]]:
-        """The fastest ``successors`` available: the C accelerator's (same order, no index to build)
-        or :meth:`successors`. Searches fetch it once per run."""
-        return accel.tables(self).successors if accel.AVAILABLE else self.successors
 
     def is_goal(self, state: int) -> bool:
         return state & self.goal == self.goal and not state & self.goal_neg

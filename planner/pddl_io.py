@@ -19,7 +19,7 @@ from pddl.logic.predicates import EqualTo, Predicate
 from pddl.parser.domain import DomainParser
 from pddl.parser.problem import ProblemParser
 
-from services.frigg_autonomy.planner.limits import LimitReached
+from planner.limits import LimitReached
 
 SUPPORTED_REQUIREMENTS = {"strips", "typing", "negative-preconditions", "equality"}
 ROOT_TYPE = "object"
