@@ -39,3 +39,42 @@ class AlarmLatch:
     def set(self, code: str, message: str) -> list[AlarmChange]:
         """One alarm slot: ``code`` '' means none is active."""
         return self.update({code: message} if code else {})
+
+
+class Fault(StrEnum):
+    """The faults the stack detects (issue 13), one stable code each. A fault is an alarm: raised once,
+    cleared once (:class:`AlarmLatch`), published as an ``alarm`` / ``alarm_cleared`` event by the service
+    that detected it, with the data of :func:`alarm_data`; the monitor lists every raised alarm in
+    ``summary.json``'s ``faults``. Service-specific alarms (e.g. Njord's ``NjordAlarm``) follow the same
+    rule with their own codes."""
+
+    #: Verdandi: no fresh thruster command for the ESC timeout; the thrusters are at zero rpm
+    ESC_WATCHDOG = "esc_watchdog"
+    #: a service's liveliness token vanished, or its heartbeat (any sample) stopped; ``subject`` names it
+    PEER_LOST = "peer_lost"
+    #: Njord/Frigg: no sensor data / clock from Verdandi (the vehicle side) within the timeout
+    SENSORS_LOST = "sensors_lost"
+    #: Frigg: the obstacle feed is silent; the vehicle keeps station until it returns
+    FEED_LOST = "feed_lost"
+    #: Njord's observer: a sensor repeats the same value (frozen) or jumps implausibly; ``subject`` names it
+    SENSOR_FROZEN = "sensor_frozen"
+    SENSOR_JUMP = "sensor_jump"
+
+
+def alarm_key(code: str, subject: str = "") -> str:
+    """The latch key of an alarm about one subject (``peer_lost/njord``), so two subjects are two alarms."""
+    return f"{code}/{subject}" if subject else code
+
+
+def alarm_data(change: AlarmChange, action: str = "", detected_after_s: float | None = None) -> dict[str, object]:
+    """The event data every alarm carries: its ``code`` and ``subject`` (split from the latch key), what the
+    service did about it (``action``) and, when known, how long after the fault it was detected."""
+    code, _, subject = change.code.partition("/")
+    data: dict[str, object] = {"code": code}
+    if subject:
+        data["subject"] = subject
+    if action:
+        data["action"] = action
+    if detected_after_s is not None:
+        data["detected_after_s"] = round(float(detected_after_s), 3)
+    return data

@@ -223,6 +223,24 @@ class Limits(_Strict):
     sim_time_s: float = Field(1200.0, gt=0.0)
 
 
+class FaultSpec(_Strict):
+    """Fault detection and reaction times (issue 13). Vehicle-time timeouts are in sim seconds (the
+    same in lockstep and real time); the lockstep grace and heartbeat in wall seconds."""
+
+    esc_timeout_s: float = Field(0.5, gt=0.0, description="Verdandi's ESC watchdog: zero rpm after this long "
+                                 "without a fresh thruster command (vehicle time)")  # fmt: skip
+    setpoint_timeout_s: float = Field(1.0, gt=0.0, description="Njord keeps station after this long without a setpoint")
+    feed_timeout_s: float = Field(1.0, gt=0.0, description="Frigg keeps station after this long without the "
+                                  "obstacle feed (vehicle time)")  # fmt: skip
+    sensor_timeout_s: float = Field(1.0, gt=0.0, description="wall seconds without Verdandi's clock/sensors "
+                                    "before Njord and Frigg report sensors lost")  # fmt: skip
+    peer_grace_s: float = Field(10.0, ge=0.0, description="lockstep: wall seconds Verdandi waits for a lost peer "
+                                "to come back (re-sending the tick) before it ends the run")  # fmt: skip
+    restart_retries: int = Field(3, ge=0, description="`rov run` restarts a crashed service this many times")
+    feed_loss_speed: float | None = Field(None, gt=0.0, description="instead of keeping station when the feed "
+                                          "is lost, go on at this speed (m/s)")  # fmt: skip
+
+
 class SimSpec(_Strict):
     step_s: float = Field(0.1, gt=0.0, le=1.0, description="lockstep period: sensors, control, autonomy")
     physics_hz: float = Field(100.0, gt=0.0, description="internal RK4 rate")
@@ -427,6 +445,54 @@ class DeleteOperation(_EventBase):
     index: int = Field(ge=0)
 
 
+class FreezeSensor(_EventBase):
+    """The sensor repeats its last value (a hung driver): Njord's observer must notice and drop it."""
+
+    event: Literal["freeze_sensor"]
+    sensor: SensorName
+    duration_s: float = Field(gt=0.0)
+
+
+class SensorJump(_EventBase):
+    """The sensor's readings are offset by ``offset`` (metres, or radians for compass and gyro) for
+    ``duration_s``: a glitch or a multipath jump the observer must reject."""
+
+    event: Literal["sensor_jump"]
+    sensor: SensorName
+    offset: float
+    duration_s: float = Field(gt=0.0)
+
+
+#: The services a process fault can hit (`rov run` owns the processes).
+ServiceName = Literal["verdandi", "njord", "frigg", "vslam"]
+
+
+class KillService(_EventBase):
+    """SIGKILL one service's process; `rov run` restarts it ``restart_after_s`` (wall seconds) later, or,
+    without it, by its restart policy (on-failure, bounded retries)."""
+
+    event: Literal["kill_service"]
+    service: ServiceName
+    restart_after_s: float | None = Field(None, ge=0.0)
+
+
+class HangService(_EventBase):
+    """SIGSTOP one service for ``duration_s`` wall seconds, then SIGCONT (a hung process keeps its
+    liveliness token: only heartbeats reveal it)."""
+
+    event: Literal["hang_service"]
+    service: ServiceName
+    duration_s: float = Field(gt=0.0)
+
+
+class RouterRestart(_EventBase):
+    """Stop `rov run`'s embedded router for ``down_s`` wall seconds, then start it again on the same
+    endpoint."""
+
+    event: Literal["router_restart"]
+    down_s: float = Field(gt=0.0)
+
+
 EventSpec = Annotated[
     CableSnag
     | LowBattery
@@ -436,13 +502,22 @@ EventSpec = Annotated[
     | CurrentChange
     | NewObstacle
     | GoalChange
-    | DeleteOperation,
+    | DeleteOperation
+    | FreezeSensor
+    | SensorJump
+    | KillService
+    | HangService
+    | RouterRestart,
     Field(discriminator="event"),
 ]
 #: The events Verdandi applies itself; the others are for the mission layer.
 SIM_EVENTS = frozenset(
-    {"cable_snag", "low_battery", "sensor_dropout", "sensor_nan", "thruster_failure", "current_change", "new_obstacle"}
-)
+    {"cable_snag", "low_battery", "sensor_dropout", "sensor_nan", "thruster_failure", "current_change", "new_obstacle",
+     "freeze_sensor", "sensor_jump"}
+)  # fmt: skip
+#: The events `rov run` applies to processes and the router (scripted faults, issue 13); they trigger on
+#: ``at_s`` only (sim time, as the runner sees it on the clock topic).
+PROCESS_EVENTS = frozenset({"kill_service", "hang_service", "router_restart"})
 _EVENT = TypeAdapter(EventSpec)
 
 
@@ -466,6 +541,7 @@ class Scenario(_Strict):
     world: WorldSpec
     events: list[EventSpec] = Field(default_factory=list, max_length=MAX_EVENTS)
     limits: Limits = Field(default_factory=Limits)
+    faults: FaultSpec = Field(default_factory=FaultSpec)
     sim: SimSpec = Field(default_factory=SimSpec)
     sensors: SensorSpec = Field(default_factory=SensorSpec)
     tether: TetherSpec = Field(default_factory=TetherSpec)
