@@ -2,12 +2,18 @@
 # scenarios/transit_demo.yaml in lockstep, plus `rov monitor`, which writes the run's summary.json
 # into the `runs` volume (docker compose cp monitor:/app/runs/compose ./runs to fetch it).
 #
-#   docker compose up --build --abort-on-container-exit --exit-code-from monitor
+#   docker compose up --build -d && docker compose wait monitor   # exit code: the monitor's
+#   docker compose cp monitor:/app/runs/compose ./runs && docker compose down
 #
 # Start order does not matter: every service retries the router for ever (--connect-timeout-s -1), and
 # Verdandi does not tick until Njord, Frigg, the VSLAM feed and the monitor have declared their
-# liveliness tokens. Verdandi and the monitor exit when the run ends (0 if the mission completed);
-# --abort-on-container-exit then stops the rest.
+# liveliness tokens. Verdandi and the monitor exit when the run ends (0 if the mission completed).
+# A crashed service (or router) is restarted by docker, on failure, at most 3 times (`restart:
+# "on-failure:3"`), as `rov run` does; the monitor is not (it judges the run and must not start over).
+# Not with --abort-on-container-exit / --exit-code-from: compose then stops everything at the first exit
+# and no restart happens (the two are incompatible by design), hence `up -d` and `wait monitor`.
+# A Verdandi that exits 1 (mission not completed) is restarted too; the run is over by then (the monitor
+# has exited), so `docker compose down` ends it.
 # To run another scenario, put it in scenarios/ and change the --scenario argument of all four services.
 
 x-rov-service: &rov-service
@@ -26,11 +32,13 @@ services:
     image: eclipse/zenoh:1.10.0
     init: true # zenohd ignores SIGTERM as PID 1
     command: ["--no-multicast-scouting", "--listen", "tcp/0.0.0.0:7447"]
+    restart: "on-failure:3" # clients reconnect by themselves
     expose: ["7447"]
     ports: ["127.0.0.1:7447:7447/tcp"] # so a client on the host can watch: rov/<vehicle>/**
 
   verdandi:
     <<: *rov-service
+    restart: "on-failure:3"
     command:
       ["python", "-m", "services.verdandi_sim", "--scenario", "scenarios/transit_demo.yaml", "--exit-on-finish",
        "--also-wait", "monitor",
@@ -38,18 +46,24 @@ services:
 
   njord:
     <<: *rov-service
+    restart: "on-failure:3"
     command:
       ["python", "-m", "services.njord_control", "--scenario", "scenarios/transit_demo.yaml",
        "--connect", "tcp/router:7447", "--connect-timeout-s", "-1"]
 
   frigg:
     <<: *rov-service
+    restart: "on-failure:3"
+    # the mission journal lives in the container, so a restarted Frigg (same container) resumes the mission;
+    # `docker compose down` between runs removes it with the container
     command:
       ["python", "-m", "services.frigg_autonomy", "--scenario", "scenarios/transit_demo.yaml",
+       "--state-dir", "/tmp/frigg-state",
        "--connect", "tcp/router:7447", "--connect-timeout-s", "-1"]
 
   vslam:
     <<: *rov-service
+    restart: "on-failure:3"
     command:
       ["python", "-m", "services.vslam_obstacles", "--scenario", "scenarios/transit_demo.yaml",
        "--connect", "tcp/router:7447", "--connect-timeout-s", "-1"]

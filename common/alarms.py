@@ -7,6 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from common.messages import Event
+
 
 class AlarmEdge(StrEnum):
     RAISED = "alarm"
@@ -78,3 +80,49 @@ def alarm_data(change: AlarmChange, action: str = "", detected_after_s: float | 
     if detected_after_s is not None:
         data["detected_after_s"] = round(float(detected_after_s), 3)
     return data
+
+
+@dataclass
+class EventHold:
+    """What a service's events topic does about a lost router link: a client's put made while its router
+    is down is lost without an error (zenoh), and an alarm raised, or cleared, during a router outage is
+    exactly the news that must not vanish. While the link is down, events are held (up to ``limit``; the
+    excess is counted); when it is back, the held ones go out, then every alarm still active that was
+    raised before the outage is re-raised with ``republished: True`` (its first raise may have been lost
+    in flight; the monitor ignores a re-raise of an alarm it already holds open). Pure: the Node feeds it."""
+
+    limit: int = 1000
+    connected: bool = True
+    held: list[Event] = field(default_factory=list)
+    dropped: int = 0
+    #: the active alarms by (code, subject): the raise that opened each, and whether it was sent
+    active: dict[tuple[str, str], tuple[Event, bool]] = field(default_factory=dict)
+
+    def offer(self, ev: Event) -> bool:
+        """True: send ``ev`` now; False: held (or dropped) until the link is back."""
+        key = (str(ev.data.get("code", "")), str(ev.data.get("subject", "")))
+        if ev.kind == AlarmEdge.RAISED.value:
+            self.active[key] = (ev, self.connected)
+        elif ev.kind == AlarmEdge.CLEARED.value:
+            self.active.pop(key, None)
+        if self.connected:
+            return True
+        if len(self.held) < self.limit:
+            self.held.append(ev)
+        else:
+            self.dropped += 1
+        return False
+
+    def link(self, up: bool) -> list[Event]:
+        """The router link went down (``up`` False) or came back: the events to send now."""
+        if up == self.connected:
+            return []
+        self.connected = up
+        if not up:
+            return []
+        out, self.held = self.held, []
+        held_ids = {id(e) for e in out}
+        for raised, sent in self.active.values():
+            if sent and id(raised) not in held_ids:
+                out.append(raised.model_copy(update={"data": {**raised.data, "republished": True}}))
+        return out

@@ -96,6 +96,21 @@ class Expectations(BaseModel):
     final_position_near: NearPoint | None = Field(
         None, description="the true final position is within within_m of this point (e.g. where a backtrack ends)"
     )
+    faults_detected: list[str] | None = Field(
+        None, description="each of these alarm codes (or code/subject, e.g. peer_lost/njord) was raised at least once"
+    )
+    max_position_excursion_m: Compare | None = Field(
+        None,
+        description="the vehicle's largest distance from where it was when the first scripted fault was applied, "
+        "until that fault's alarms cleared (at most 30 s of sim time), m (summary fault_excursion_m)",
+    )
+    no_faults: bool | None = Field(None, description="true: no service raised any alarm; false: at least one did")
+    events_include: list[str] | None = Field(
+        None, description="events of these kinds (or source/kind, e.g. frigg/resumed) were published"
+    )
+    actions_finished: dict[str, int] | None = Field(
+        None, description="each named action finished (not failed) exactly this many times, e.g. {Mapping: 1}"
+    )
 
 
 Check = Callable[[Any, dict[str, Any]], tuple[Any, bool]]
@@ -162,6 +177,42 @@ def _replans(expected: list[str], s: dict[str, Any]) -> tuple[Any, bool]:
     got = [str(r.get("reason")) for r in s.get("replans") or []]
     need, have = Counter(expected), Counter(got)
     return got, all(have[r] >= n for r, n in need.items())
+
+
+@check("faults_detected")
+def _faults_detected(expected: list[str], s: dict[str, Any]) -> tuple[Any, bool]:
+    faults = [f for f in s.get("faults") or [] if isinstance(f, dict)]
+    raised = {str(f.get("code")) for f in faults} | {f"{f.get('code')}/{f.get('subject')}" for f in faults}
+    got = sorted({str(f.get("code")) for f in faults})
+    return got, all(want in raised for want in expected)
+
+
+@check("max_position_excursion_m")
+def _excursion(expected: Compare, s: dict[str, Any]) -> tuple[Any, bool]:
+    actual = s.get("fault_excursion_m")  # null without a scripted fault: fails
+    return actual, expected.holds(actual)
+
+
+@check("no_faults")
+def _no_faults(expected: bool, s: dict[str, Any]) -> tuple[Any, bool]:
+    n = len(s.get("faults") or [])
+    return n, (n == 0) is expected
+
+
+@check("events_include")
+def _events_include(expected: list[str], s: dict[str, Any]) -> tuple[Any, bool]:
+    counts: dict[str, int] = s.get("event_counts") or {}
+    kinds = set(counts) | {k.partition("/")[2] for k in counts}
+    return sorted(counts), all(want in kinds for want in expected)
+
+
+@check("actions_finished")
+def _actions_finished(expected: dict[str, int], s: dict[str, Any]) -> tuple[Any, bool]:
+    done = Counter(
+        str(a.get("name")) for a in s.get("actions") or [] if a.get("end_s") is not None and not a.get("failed")
+    )
+    got = {name: done[name] for name in expected}
+    return got, got == expected
 
 
 @check("final_position_near")

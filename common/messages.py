@@ -215,6 +215,10 @@ class NjordStatus(Message):
     mode: NjordMode
     alarm: str = Field("", description='"" when none')
     alarm_code: str = Field("", description='the alarm\'s stable code (its events: raised, cleared); "" when none')
+    alarm_codes: list[str] = Field(default_factory=list, description="every active alarm's latch key, the first "
+                                   "(the control alarm, when there is one) as alarm_code")  # fmt: skip
+    dropped_sensors: list[str] = Field(default_factory=list, description="sensors the observer has dropped from "
+                                       "the fusion (frozen or jumping): actions that need them stop")  # fmt: skip
     saturated: bool = False
     thruster_saturated: list[bool] = Field(default_factory=list, description="per thruster: at its thrust limit")
     rejected: dict[str, int] = Field(default_factory=dict, description="observer's rejected samples per sensor")

@@ -467,7 +467,18 @@ class SensorJump(_EventBase):
 ServiceName = Literal["verdandi", "njord", "frigg", "vslam"]
 
 
-class KillService(_EventBase):
+class _ProcessEvent(_EventBase):
+    """A fault `rov run` applies to a process or the router, at the first tick at or after ``at_s``: it
+    sees the clock, not the vehicle's position, so ``when`` is not available, and ``at_s`` is required."""
+
+    @model_validator(mode="after")
+    def _at_s_only(self) -> _ProcessEvent:
+        if self.when is not None or self.at_s is None:
+            raise ValueError(f"{getattr(self, 'event', 'a process event')} needs at_s (sim seconds), not when")
+        return self
+
+
+class KillService(_ProcessEvent):
     """SIGKILL one service's process; `rov run` restarts it ``restart_after_s`` (wall seconds) later, or,
     without it, by its restart policy (on-failure, bounded retries)."""
 
@@ -476,7 +487,7 @@ class KillService(_EventBase):
     restart_after_s: float | None = Field(None, ge=0.0)
 
 
-class HangService(_EventBase):
+class HangService(_ProcessEvent):
     """SIGSTOP one service for ``duration_s`` wall seconds, then SIGCONT (a hung process keeps its
     liveliness token: only heartbeats reveal it)."""
 
@@ -485,7 +496,7 @@ class HangService(_EventBase):
     duration_s: float = Field(gt=0.0)
 
 
-class RouterRestart(_EventBase):
+class RouterRestart(_ProcessEvent):
     """Stop `rov run`'s embedded router for ``down_s`` wall seconds, then start it again on the same
     endpoint."""
 

@@ -7,6 +7,10 @@ queries, and implements :meth:`Service.step`. It never touches zenoh: the one ru
 lockstep and real-time inputs, the acks and the clean shutdown. Verdandi, which owns the clock, is the
 variant :class:`ClockOwner`. Because the declaration is data, ``--interface`` prints it (as MOOS apps
 do) and tests can check it against what a service really publishes.
+
+Faults (issue 13): the runner watches the services a service reads from and calls the hooks
+:meth:`Service.on_peer`, :meth:`Service.on_clock_lost` and :meth:`Service.on_clock_back` (and
+:meth:`ClockOwner.on_peer`); it raises the matching alarms itself, so a service only decides what to do.
 """
 
 from __future__ import annotations
@@ -117,7 +121,7 @@ class StepInputs:
 
 class Outbox:
     """The step's publishers: :meth:`publish` routes by model and records the topic for the ack (the last
-    chunk of its key, as peers' ``companions`` name it)."""
+    chunk of its key, as peers' ``companions`` name it), once per sample, so a peer waits for all of them."""
 
     def __init__(self, put: Callable[[Message], None]) -> None:
         self._put = put
@@ -125,9 +129,7 @@ class Outbox:
 
     def publish(self, msg: Message) -> None:
         self._put(msg)
-        topic = type(msg).KEY.rsplit("/", 1)[-1]
-        if topic not in self.published:
-            self.published.append(topic)
+        self.published.append(type(msg).KEY.rsplit("/", 1)[-1])
 
 
 class Service(ABC):
@@ -162,6 +164,20 @@ class Service(ABC):
 
     def finished(self, clock: Clock) -> None:  # noqa: B027 - an optional hook
         """The run ended (Verdandi's final tick)."""
+
+    def on_peer(self, service: str, alive: bool) -> None:  # noqa: B027 - an optional hook
+        """A service this one reads from was lost (its liveliness token vanished, or in real time it fell
+        silent) or came back. The runner has already raised or cleared the ``peer_lost/<service>`` alarm;
+        this is for what the service does about it. Called on a runner thread: keep it short, thread-safe."""
+
+    def on_clock_lost(self) -> None:  # noqa: B027 - an optional hook
+        """No tick from Verdandi for ``faults.sensor_timeout_s`` wall seconds while one was due (or its token
+        vanished). The runner raised ``sensors_lost``; nothing is stepped until ticks return. Runner thread."""
+
+    def on_clock_back(self, restarted: bool) -> None:  # noqa: B027 - an optional hook
+        """Ticks are back (the runner cleared ``sensors_lost``), called before the first step of the return.
+        ``restarted``: a new Verdandi session whose steps start again (a new run): re-initialise from fresh
+        data. Also called with ``restarted`` True after a restart that was too quick to be seen as a loss."""
 
 
 class ClockOwner(ABC):
@@ -212,6 +228,11 @@ class ClockOwner(ABC):
     def started(self) -> None:  # noqa: B027 - an optional hook
         """Every peer is up; the first tick follows."""
 
+    def on_peer(self, service: str, alive: bool) -> None:  # noqa: B027 - an optional hook
+        """A service this one reads from was lost (its liveliness token vanished, or in real time it fell
+        silent) or came back. The runner has already raised or cleared the ``peer_lost/<service>`` alarm;
+        this is for what the service does about it. Called on a runner thread: keep it short, thread-safe."""
+
 
 AnyService = type[Service] | type[ClockOwner]
 
@@ -238,6 +259,7 @@ def interface(cls: AnyService, vehicle: str = "<vehicle>") -> str:
         outs.append(Output(Ack, cls.NAME))
     lines += [f"  {o.key(vehicle):<40} {o.model.__name__}" for o in outs]
     lines.append(f"  {'rov/' + vehicle + '/' + cls.NAME + '/alive':<40} liveliness token")
+    lines.append(f"  {'rov/' + vehicle + '/' + cls.NAME + '/@zid/<zid>':<40} identity token (its session id)")
     lines += ["", "serves (queries):"]
     lines += [f"  {q.concrete(vehicle):<40} {q.request or 'JSON'} -> {q.reply.__name__}" for q in cls.QUERIES]
     if not cls.QUERIES:

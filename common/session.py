@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 
 import zenoh
 
+from common.alarms import EventHold
 from common.cli_types import timeout_or_forever
 from common.codec import DecodeError, decode, encode
 from common.messages import DEFAULT_VEHICLE, PUBLISHED_EVENT, Event, Message, key
@@ -29,10 +30,15 @@ from common.messages import DEFAULT_VEHICLE, PUBLISHED_EVENT, Event, Message, ke
 M = TypeVar("M", bound=Message)
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 ALIVE = "rov/{vehicle}/{service}/alive"
+#: a runner service's identity token beside its ALIVE one: which zenoh session (zid) speaks for the service.
+#: The ``@`` chunk is verbatim: ``rov/**`` and ``rov/<vehicle>/*/alive`` never match it.
+IDENTITY = "rov/{vehicle}/{service}/@zid/{zid}"
 #: set by `rov run` to its own pid in each child's environment: the child stops when that parent is gone
 PARENT_PID_ENV = "ROV_PARENT_PID"
 #: how often a child checks that its parent is still alive
 PARENT_POLL_S = 0.25
+#: how often a client checks its router link (events are held while it is down)
+LINK_POLL_S = 0.1
 
 
 def _env_list(name: str) -> list[str]:
@@ -67,6 +73,11 @@ def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str = "client") -> 
     )
 
 
+#: reconnection to a restarted router (zenoh's connect/retry): back within a tenth of a second, not after
+#: zenoh's default 1 s doubling to 4 s, which loses every tick, alarm and final clock published meanwhile
+RECONNECT_RETRY = '{"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}'
+
+
 def make_config(
     mode: str = "client",
     connect: list[str] | None = None,
@@ -80,6 +91,7 @@ def make_config(
         c.insert_json5("connect/endpoints", json.dumps(connect))
         ms = -1 if connect_timeout_s < 0 else int(connect_timeout_s * 1000)
         c.insert_json5("connect/timeout_ms", str(ms))
+        c.insert_json5("connect/retry", RECONNECT_RETRY)
     if listen:
         c.insert_json5("listen/endpoints", json.dumps(listen))
     return c
@@ -118,12 +130,35 @@ class Node:
         self.published: Counter[str] = Counter()
         self._count_lock = threading.Lock()  # events are also put from zenoh's threads
         self._token: Any = None
+        self._identity: Any = None
         self._decl: list[Any] = []
         self.install_signal_handlers()  # before anything a peer can see, e.g. our liveliness token
         watch_parent(self.stop, self.log)
         self.log.info("opening zenoh session (mode %s)", args.mode)
         self.session = zenoh.open(config_from_args(args))
+        #: this session's id, attached to every publication so receivers can tell who published
+        self.zid = str(self.session.info.zid())
+        self._zid_bytes = self.zid.encode()
         self._events = self.publisher(Event, service=service)
+        self._hold = EventHold()
+        self._hold_lock = threading.Lock()
+        if args.mode == "client":
+            threading.Thread(target=self._watch_link, name=f"{service}-link", daemon=True).start()
+
+    def _watch_link(self) -> None:
+        """Follow the router link (a client has one): events are held while it is down and sent, with the
+        active alarms re-raised, when it is back (:class:`common.alarms.EventHold`)."""
+        while not self.stop.wait(LINK_POLL_S):
+            try:
+                up = bool(self.session.info.routers_zid())
+            except Exception:  # the session is closing
+                return
+            with self._hold_lock:
+                if up == self._hold.connected:
+                    continue
+                self.log.warning("router link %s", "back" if up else "lost: holding events until it is back")
+                for ev in self._hold.link(up):
+                    self._put_event(ev)
 
     # ----------------------------------------------------------- pub/sub
     def key(self, model: type[Message], service: str | None = None) -> str:
@@ -135,20 +170,27 @@ class Node:
         ke = self.key(model, service)
         pub = self.session.declare_publisher(ke, congestion_control=zenoh.CongestionControl.BLOCK)
         self._decl.append(pub)
-        published, lock = self.published, self._count_lock
+        published, lock, zid = self.published, self._count_lock, self._zid_bytes
 
         def put(msg: M) -> None:
-            pub.put(encode(msg))
+            pub.put(encode(msg), attachment=zid)
             with lock:
                 published[ke] += 1
 
         return put
 
     def subscribe(
-        self, model: type[M], callback: Callable[[M], None], service: str | None = None, key_expr: str | None = None
+        self,
+        model: type[M],
+        callback: Callable[..., None],
+        service: str | None = None,
+        key_expr: str | None = None,
+        with_source: bool = False,
     ) -> None:
         """Decode every sample as ``model``; a bad payload is counted, logged and reported as an event,
-        and the service carries on. Callbacks run on zenoh's threads: keep them short."""
+        and the service carries on. Callbacks run on zenoh's threads: keep them short. ``with_source``:
+        the callback is ``callback(msg, topic, source)`` with the publisher's zid from the attachment
+        (None when the publisher is not a runner service)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             topic = str(sample.key_expr)
@@ -162,7 +204,10 @@ class Node:
                     self.event("decode_error", str(exc), topic=topic, count=n)
                 return
             try:
-                callback(msg)
+                if with_source:
+                    callback(msg, topic, source_of(sample))
+                else:
+                    callback(msg)
             except Exception:  # a handler bug must not kill zenoh's thread silently
                 self.log.exception("handler for %s failed", topic)
 
@@ -170,6 +215,18 @@ class Node:
             model, service if service is not None else ("*" if "{service}" in model.KEY else None)
         )
         self._decl.append(self.session.declare_subscriber(ke, on_sample))
+
+    def watch_liveliness(self, key_expr: str, callback: Callable[[str, bool], None]) -> None:
+        """``callback(key, alive)`` for every liveliness token matching ``key_expr``: those already declared
+        (history), then each declaration and loss. Runs on zenoh's threads: keep it short."""
+
+        def on(sample: zenoh.Sample) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                self.log.exception("liveliness handler for %s failed", key_expr)
+
+        self._decl.append(self.session.liveliness().declare_subscriber(key_expr, on, history=True))
 
     def serve(
         self,
@@ -199,9 +256,19 @@ class Node:
 
     def event(self, kind: str, message: str = "", t_s: float = 0.0, step: int | None = None, **data: Any) -> None:
         try:
-            self._events(Event(source=self.service, kind=kind, t_s=t_s, step=step, message=message, data=data))
+            ev = Event(source=self.service, kind=kind, t_s=t_s, step=step, message=message, data=data)
         except Exception:
-            self.log.exception("could not publish event %s", kind)
+            self.log.exception("could not build event %s", kind)
+            return
+        with self._hold_lock:
+            if self._hold.offer(ev):
+                self._put_event(ev)
+
+    def _put_event(self, ev: Event) -> None:
+        try:
+            self._events(ev)
+        except Exception:
+            self.log.exception("could not publish event %s", ev.kind)
 
     def report_published(self) -> None:
         """Publish the event ``published``: samples put so far per key expression, this event included.
@@ -220,7 +287,9 @@ class Node:
     def declare_alive(self) -> None:
         """Announce readiness: declare this after every subscriber, so a peer that sees the token can
         rely on our routes existing."""
-        self._token = self.session.liveliness().declare_token(ALIVE.format(vehicle=self.vehicle, service=self.service))
+        live = self.session.liveliness()
+        self._identity = live.declare_token(IDENTITY.format(vehicle=self.vehicle, service=self.service, zid=self.zid))
+        self._token = live.declare_token(ALIVE.format(vehicle=self.vehicle, service=self.service))
         self.log.info("ready: liveliness token %s", ALIVE.format(vehicle=self.vehicle, service=self.service))
 
     def install_signal_handlers(self) -> None:
@@ -236,15 +305,18 @@ class Node:
         while not self.stop.wait(0.1):
             pass
 
-    def close(self, deadline_s: float = 1.5) -> None:
-        """Undeclare and close the session within ``deadline_s``; hard-exit if zenoh hangs."""
+    def close(self, deadline_s: float = 1.5, report: bool = True) -> None:
+        """Undeclare and close the session within ``deadline_s``; hard-exit if zenoh hangs. ``report``:
+        say the last word (:meth:`report_published`); a service refused at start never spoke."""
         self.stop.set()
 
         def _close() -> None:
             try:
-                self.report_published()
-                if self._token is not None:
-                    self._token.undeclare()
+                if report:
+                    self.report_published()
+                for tok in (self._token, self._identity):
+                    if tok is not None:
+                        tok.undeclare()
                 for d in reversed(self._decl):
                     d.undeclare()
                 self.session.close()
@@ -259,6 +331,19 @@ class Node:
             logging.shutdown()
             os._exit(0)
         self.log.info("stopped")
+
+
+def source_of(sample: zenoh.Sample) -> str | None:
+    """The publishing session's zid, from the attachment every runner publication carries (zenoh 1.10
+    leaves ``sample.source_info`` empty unless the sender fills it in)."""
+    att = sample.attachment
+    if att is None:
+        return None
+    try:
+        raw = att.to_bytes()
+        return raw.decode("ascii") if 0 < len(raw) <= 64 else None
+    except (UnicodeDecodeError, ValueError):
+        return None
 
 
 def watch_parent(stop: threading.Event, log: logging.Logger, env: str = PARENT_PID_ENV) -> bool:
@@ -364,6 +449,25 @@ class StartError(Exception):
         self.code = code
 
 
+def refuse_duplicate(node: Node, timeout_s: float = 2.0) -> None:
+    """One service of a name per vehicle: if ``rov/<vehicle>/<service>/alive`` is already declared on this
+    router, another run uses the same vehicle id (two Verdandis would interleave their clocks, two Friggs
+    their setpoints). Raises StartError(2) naming the vehicle. Asked before anything of ours is declared."""
+    ke = ALIVE.format(vehicle=node.vehicle, service=node.service)
+    try:
+        replies = list(node.session.liveliness().get(ke, timeout=timeout_s))
+    except zenoh.ZError as exc:  # cannot tell: start, as before this check existed
+        node.log.warning("could not check for another %s on %s: %s", node.service, ke, exc)
+        return
+    if any(r.ok is not None for r in replies):
+        raise StartError(
+            2,
+            f"another {node.service} for vehicle {node.vehicle!r} is already running on this router (its token "
+            f"{ke} is declared): one per vehicle. Stop it, or give this run another vehicle id with --vehicle "
+            f"(or ROV_VEHICLE)",
+        )
+
+
 def start_node(
     service: str, args: argparse.Namespace, log: logging.Logger, fetch_timeout_s: float = 60.0
 ) -> tuple[Node, Any]:
@@ -381,6 +485,11 @@ def start_node(
     except zenoh.ZError as exc:
         where = ", ".join(args.connect or _env_list("ROV_CONNECT") or [DEFAULT_CONNECT])
         raise StartError(1, f"cannot open a zenoh session ({args.mode}, connect {where}): {exc}") from None
+    try:
+        refuse_duplicate(node)
+    except StartError:
+        node.close(report=False)
+        raise
     if sc is not None:
         return node, sc
     ke = SCENARIO_KEY.format(vehicle=node.vehicle)
@@ -406,39 +515,80 @@ def start_node(
 
 def step_loop(
     node: Node,
+    ticks: Any,
     inbox: Any,
     needs: dict[str, int],
     handle: Callable[[int, Any], None],
     companions: dict[str, tuple[str, ...]] | None = None,
     input_timeout_s: float = 30.0,
     on_final: Callable[[Any], None] | None = None,
+    replay: Callable[[], None] | None = None,
+    on_restart: Callable[[int], None] | None = None,
 ) -> None:
-    """Handle each Verdandi tick once. In lockstep, first wait until every input ``name`` of step
-    ``k + offset`` is in the inbox (``needs`` maps names to offsets: 0 for Verdandi's data of the same
-    step, -1 for a peer's answer to the previous one), plus the data those acks announce
-    (``companions``: ack name -> input names); in real time, take the newest tick and go."""
-    last = -1
+    """Handle each of Verdandi's ticks once (``ticks``: a :class:`common.lockstep.Ticks` the runner fills
+    with the ticks its plausibility checks accepted). In lockstep, first wait until every input ``name`` of
+    step ``k + offset`` is in the inbox (``needs`` maps names to offsets: 0 for Verdandi's data of the same
+    step, -1 for a peer's answer to the previous one), plus the data those acks announce (``companions``:
+    ack name -> input names); in real time, take the newest tick and go.
+
+    Recovery (issue 13): a re-sent tick of a step already handled calls ``replay`` (re-publish, never step
+    twice), also while waiting, so two peers each missing the other's lost answer cannot deadlock; a tick
+    of a new Verdandi calls ``on_restart(k)`` first; the first step this loop handles (a peer that joined a
+    run, or after a restart) does not wait for answers to a step before it saw any tick (offset < 0): it
+    can never get them."""
+    first = True
     while not node.stop.is_set():
-        got = inbox.wait_newer("clock", last, 0.2)
+        got = ticks.next(0.2)
         if got is None:
             continue
-        k, clock = got
-        last = k
+        what, k, clock, restart = got
+        if what == "replay":
+            if replay is not None:
+                replay()
+            continue
+        if restart:
+            if on_restart is not None:
+                on_restart(k)
+            first = True
         if clock.final:
             node.log.info("simulation finished at t=%.1f s: %s", clock.t_s, clock.reason)
             if on_final is not None:
                 on_final(clock)
             continue
         if clock.lockstep:
-            want = {n: k + off for n, off in needs.items() if k + off >= 0}
-            waited = 0.0
-            missing = inbox.wait_step(want, companions or {}, 1.0)
-            while missing and not node.stop.is_set() and waited < input_timeout_s:
-                waited += 1.0
-                node.log.warning("step %d: still waiting for %s", k, ", ".join(missing))
-                missing = inbox.wait_step(want, companions or {}, 1.0)
-            if node.stop.is_set():
-                return
+            want = {n: k + off for n, off in needs.items() if k + off >= 0 and (off >= 0 or not first)}
+            missing = _wait_inputs(node, ticks, inbox, want, companions or {}, k, input_timeout_s, replay)
+            if missing is None:  # stopped, or a new Verdandi took over while we waited
+                continue
             if missing:
                 node.log.error("step %d: going on without %s", k, ", ".join(missing))
         handle(k, clock)
+        first = False
+
+
+def _wait_inputs(
+    node: Node,
+    ticks: Any,
+    inbox: Any,
+    want: dict[str, int],
+    companions: dict[str, tuple[str, ...]],
+    k: int,
+    timeout_s: float,
+    replay: Callable[[], None] | None,
+) -> list[str] | None:
+    """Wait for step ``k``'s inputs; the names still missing after ``timeout_s``, or None to give the step up."""
+    waited, said = 0.0, 0.0
+    while True:
+        missing = inbox.wait_step(want, companions, 0.25)
+        if not missing:
+            return []
+        if node.stop.is_set() or ticks.restart_pending():
+            return None
+        if ticks.take_replay() and replay is not None:
+            replay()
+        waited += 0.25
+        if waited >= timeout_s:
+            return missing
+        if waited - said >= 1.0:
+            said = waited
+            node.log.warning("step %d: still waiting for %s", k, ", ".join(missing))

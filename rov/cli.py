@@ -50,10 +50,34 @@ def _cmd_monitor(a: argparse.Namespace) -> int:
     return watch_mission(a.scenario, out, a.connect, seed=a.seed, vehicle=a.vehicle, plot=not a.no_plot)
 
 
+def _wait_for_go(log: object) -> bool:
+    """--standby: everything imported, wait for SIGUSR1 before opening the session (so `rov run` can bring a
+    router back at an exact moment; a Python start takes seconds on a loaded machine). False on SIGTERM/SIGINT
+    or when the parent is gone."""
+    import signal
+    import threading
+
+    from common.session import watch_parent
+
+    go, stop = threading.Event(), threading.Event()
+    signal.signal(signal.SIGUSR1, lambda *_a: go.set())
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_a: stop.set())
+    watch_parent(stop, log)  # type: ignore[arg-type]
+    while not go.wait(0.05):
+        if stop.is_set():
+            return False
+    return True
+
+
 def _cmd_router(a: argparse.Namespace) -> int:
     from common.session import Node, setup_logging
 
     log = setup_logging("router")
+    if a.standby:
+        log.info("standby: waiting for SIGUSR1 to open the router on %s", ", ".join(a.listen))
+        if not _wait_for_go(log):
+            return 0
     a.mode, a.connect = "router", a.connect or []
     node = Node("router", a, log)
     log.info("zenoh router listening on %s", ", ".join(a.listen))
@@ -193,6 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)",
     )
     ro.add_argument("--connect", action="append", metavar="ENDPOINT", help="other routers to connect to")
+    ro.add_argument("--standby", action="store_true", help="start, then wait for SIGUSR1 before listening")
     ro.add_argument("--vehicle", default="minerva", help=argparse.SUPPRESS)
     ro.add_argument("--connect-timeout-s", type=float, default=30.0, help=argparse.SUPPRESS)
     ro.set_defaults(func=_cmd_router)

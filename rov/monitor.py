@@ -27,6 +27,7 @@ from common.messages import (
     TetherTension,
 )
 from common.scenario import Obstacle, Scenario
+from rov.faults import EXCURSION_WINDOW_S, SIM_FAULT_EVENTS, FaultLog, alarms_clear_at, excursion, first_fault
 
 #: Verdandi's event kinds that go into the summary's ``sim_events``.
 SIM_EVENT_KINDS = ("event_applied", "event_ended", "event_triggered", "event_rejected", "battery_empty")
@@ -68,6 +69,14 @@ class MissionMonitor:
     final_clock: Clock | None = None
     final_clock_wall: float | None = None
     sim_time: float = 0.0
+    #: every alarm edge of every service (summary ``faults``)
+    fault_log: FaultLog = field(default_factory=FaultLog)
+    #: what `rov run` did to the processes: kills, hangs, router restarts, exits, restarts
+    process_faults: list[dict[str, Any]] = field(default_factory=list)
+    #: Verdandi's fault events (freeze_sensor, sensor_jump) as applied, with their receive wall time
+    sim_faults: list[dict[str, Any]] = field(default_factory=list)
+    #: the run's start on the monotonic clock (set by the runner), for wall times relative to it
+    wall0: float | None = None
     lock: threading.Lock = field(default_factory=threading.Lock)
     finished: threading.Event = field(default_factory=threading.Event)
 
@@ -105,7 +114,7 @@ class MissionMonitor:
             elif isinstance(msg, Ack):
                 self.decode_errors[msg.service] = msg.decode_errors
             elif isinstance(msg, Event):
-                self._event(msg)
+                self._event(msg, wall)
             elif isinstance(msg, TetherTension):
                 self.max_tension = max(self.max_tension or 0.0, msg.tension_n)
             elif isinstance(msg, BatteryState):
@@ -134,7 +143,15 @@ class MissionMonitor:
                 best = min(best, float(d.min()))
         return best if math.isfinite(best) else None
 
-    def _event(self, e: Event) -> None:
+    def note_process_fault(self, entry: dict[str, Any]) -> None:
+        """The runner's record of one thing it did to a process (keys starting with _ stay private)."""
+        with self.lock:
+            self.process_faults.append(dict(entry))
+
+    def _event(self, e: Event, wall: float = 0.0) -> None:
+        if self.fault_log.add(e.kind, e.source, e.t_s, e.message, e.data, wall):
+            self.events.append({"t_s": e.t_s, "source": e.source, "kind": e.kind, "message": e.message, **e.data})
+            return
         if e.kind == PUBLISHED_EVENT:  # a service's final publish counts, for the recording check
             self.published[e.source] = {k: int(v) for k, v in e.data.items() if isinstance(v, int)}
             return
@@ -145,9 +162,13 @@ class MissionMonitor:
             if e.data.get("reason", "initial") != "initial":
                 self.replans.append({"t_s": e.t_s, **e.data, "steps": entry["steps"]})
         elif e.kind == "action_started":
-            self.actions.append(
-                {"name": e.data.get("action"), "layer": e.data.get("layer"), "start_s": e.t_s, "end_s": None}
-            )
+            name = e.data.get("action")
+            if e.data.get("resumed"):  # a restarted Frigg carries on the action its journal had in force
+                open_one = next((a for a in reversed(self.actions) if a["name"] == name and a["end_s"] is None), None)
+                if open_one is not None:
+                    open_one["resumed_s"] = [*open_one.get("resumed_s", []), e.t_s]
+                    return
+            self.actions.append({"name": name, "layer": e.data.get("layer"), "start_s": e.t_s, "end_s": None})
         elif e.kind in ("action_finished", "action_failed"):
             for a in reversed(self.actions):
                 if a["name"] == e.data.get("action") and a["end_s"] is None:
@@ -163,6 +184,8 @@ class MissionMonitor:
             self.replans.append({"t_s": e.t_s, "reason": e.message})
         elif e.source == "verdandi" and e.kind in SIM_EVENT_KINDS:
             self.sim_events.append({"t_s": e.t_s, "kind": e.kind, "message": e.message, **e.data})
+            if e.data.get("event") in SIM_FAULT_EVENTS:
+                self.sim_faults.append({"t_s": e.t_s, "kind": e.kind, **e.data, "_wall": wall})
             a = ObstacleAnnouncement.from_event(e)
             if a is not None:
                 self.new_obstacles[a.obstacle.id] = (a.obstacle, e.t_s)
@@ -177,6 +200,33 @@ class MissionMonitor:
                     "depth": e.data.get("depth"),
                 }
             )
+
+    def fault_excursion(self) -> dict[str, Any] | None:
+        """The first scripted fault, how soon an alarm followed and how far the vehicle went (rov.faults.
+        excursion): from where it was when the fault was applied, until the alarms raised after it have all
+        cleared, or EXCURSION_WINDOW_S sim seconds if they have not by then. Caller holds the lock."""
+        first = first_fault(self.process_faults, self.sim_faults)
+        if first is None:
+            return None
+        t0 = first["t_s"]
+        faults = self.fault_log.entries
+        ex = excursion(self.track, t0, alarms_clear_at(faults, t0, EXCURSION_WINDOW_S))
+        if ex is None:
+            return None
+        after = sorted((f for f in faults if f["t_s"] >= t0 - 1e-9), key=lambda f: (f["t_s"], f["_wall"]))
+        alarm = after[0] if after else None
+        wall = first.get("wall")
+        return {
+            "fault": first["what"],
+            **ex,
+            "first_alarm": (
+                {k: alarm[k] for k in ("t_s", "source", "code", "subject", "detected_after_s")} if alarm else None
+            ),
+            "detected_after_s": round(alarm["t_s"] - t0, 6) if alarm else None,
+            "detected_after_wall_s": (
+                round(alarm["_wall"] - wall, 3) if alarm and isinstance(wall, float) and alarm["_wall"] else None
+            ),
+        }
 
     def final_goal(self) -> dict[str, float]:
         """The end in force at the end of the run: the scenario's, or the last goal change's."""
@@ -209,6 +259,16 @@ class MissionMonitor:
             )
             errors = dict(sorted({**self.decode_errors, **(extra_errors or {})}.items()))
             clearance = self.min_clearance()
+            fx = self.fault_excursion()
+            wall0 = self.wall0 if self.wall0 is not None else 0.0
+            process = sorted(
+                (
+                    {k: v for k, v in p.items() if not k.startswith("_")}
+                    | ({"wall_s": round(p["_wall"] - wall0, 3)} if "_wall" in p else {})
+                    for p in self.process_faults
+                ),
+                key=lambda p: p.get("wall_s", 0.0),
+            )
             return {
                 "scenario": self.scenario.name,
                 "seed": self.scenario.seed,
@@ -241,6 +301,11 @@ class MissionMonitor:
                 "goal_changes": sorted(self.goal_changes, key=lambda g: g["t_s"]),
                 "final_position_error_m": round(final_err, 4) if final_err is not None else None,
                 "max_speed_mps": round(self.max_speed, 4),
+                "event_counts": dict(sorted(Counter(f"{e['source']}/{e['kind']}" for e in self.events).items())),
+                "faults": self.fault_log.public(),
+                "process_faults": process,
+                "fault_excursion_m": fx["excursion_m"] if fx else None,
+                "fault_excursion": fx,
                 "messages": dict(sorted(self.messages.items())),
                 "decode_errors": errors,
             }

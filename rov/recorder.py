@@ -371,13 +371,21 @@ class Recorder:
                     self.consumer_errors += 1
 
 
-def compare_counts(published: dict[str, int], recorded: dict[str, int]) -> dict[str, Any]:
+def compare_counts(
+    published: dict[str, int], recorded: dict[str, int], partial: set[str] | frozenset[str] = frozenset()
+) -> dict[str, Any]:
     """Per topic {published, recorded, match}: ``published`` from the services' final reports (None for a
-    topic no report covers, e.g. an outside publisher's)."""
-    topics = {}
+    topic no report covers, e.g. an outside publisher's). ``partial``: services restarted during the run;
+    a killed instance never reports, so their topics match when recorded >= what the last instance
+    published (nothing, if it published nothing there), and carry ``partial: true``."""
+    topics: dict[str, dict[str, Any]] = {}
     for k in sorted(set(published) | set(recorded)):
         p, r = published.get(k), recorded.get(k, 0)
-        topics[k] = {"published": p, "recorded": r, "match": p == r}
+        parts = k.split("/")
+        if len(parts) > 2 and parts[2] in partial:
+            topics[k] = {"published": p, "recorded": r, "match": r >= (p or 0), "partial": True}
+        else:
+            topics[k] = {"published": p, "recorded": r, "match": p == r}
     return {"all_match": all(t["match"] for t in topics.values()) and bool(topics), "topics": topics}
 
 

@@ -34,6 +34,32 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
+def fault_timeline(summary: dict[str, Any]) -> list[dict[str, Any]]:
+    """The run's faults in time order: what `rov run` did to the processes (``process_faults``) and every
+    alarm a service raised (``faults``), one row each."""
+    rows: list[dict[str, Any]] = []
+    for p in summary.get("process_faults") or []:
+        rows.append(
+            {"t_s": p.get("t_s"), "wall_s": p.get("wall_s"), "by": "rov run", "what": p.get("message", ""),
+             "detected_after_s": None, "action": p.get("kind", ""), "cleared_t_s": None}
+        )  # fmt: skip
+    for f in summary.get("faults") or []:
+        subject = f" ({f['subject']})" if f.get("subject") else ""
+        rows.append(
+            {"t_s": f.get("t_s"), "wall_s": None, "by": f.get("source"), "what": f"`{f.get('code')}`{subject}: "
+             f"{f.get('what', '')}", "detected_after_s": f.get("detected_after_s"), "action": f.get("action") or "",
+             "cleared_t_s": f.get("cleared_t_s")}
+        )  # fmt: skip
+    return sorted(rows, key=lambda r: (r["t_s"] if isinstance(r["t_s"], int | float) else 0.0, r["by"] != "rov run"))
+
+
+FAULT_HEADER = "| t [s] | wall [s] | by | what | detected after [s] | action | cleared at [s] |"
+
+
+def _num(x: Any, fmt: str = ".1f") -> str:
+    return format(x, fmt) if isinstance(x, int | float) else "-"
+
+
 def render(summary: dict[str, Any], log: RunLog, figures: list[Path]) -> str:
     s = summary
     lines = [
@@ -61,6 +87,21 @@ def render(summary: dict[str, Any], log: RunLog, figures: list[Path]) -> str:
     if isinstance(rec, dict):
         verdict = "published = recorded on every topic" if rec.get("all_match") else "**published != recorded**"
         lines.append(f"- log `{rec.get('path')}`: {rec.get('samples')} samples, {verdict}")
+    faults, process = s.get("faults") or [], s.get("process_faults") or []
+    if faults or process:
+        codes = sorted({str(f.get("code")) for f in faults})
+        fx = s.get("fault_excursion")
+        lines.append(
+            f"- faults: {len(faults)} alarm{'s' if len(faults) != 1 else ''} ({', '.join(codes) or 'none'}), "
+            f"{len(process)} process event{'s' if len(process) != 1 else ''}"
+            + (
+                f"; after {fx['fault']} at t = {fx['t0_s']:.1f} s: first alarm after "
+                f"{_num(fx['detected_after_s'], '.2f')} s, excursion {fx['excursion_m']:.3g} m "
+                f"until t = {fx['t1_s']:.1f} s ({fx['ended_by']})"
+                if isinstance(fx, dict)
+                else ""
+            )
+        )
     lines += ["", "## Expectations", ""]
     exps = s.get("expectations") or []
     if exps:
@@ -91,6 +132,13 @@ def render(summary: dict[str, Any], log: RunLog, figures: list[Path]) -> str:
             f"- t = {g['t_s']:.1f} s by {g['source']}: end N {g['end']['north']} E {g['end']['east']} "
             f"D {g['end']['depth']}"
             for g in changes
+        ]
+    if faults or process:
+        lines += ["", "## Faults", "", FAULT_HEADER, "|---|---|---|---|---|---|---|"]
+        lines += [
+            f"| {_num(r['t_s'])} | {_num(r['wall_s'])} | {r['by']} | {r['what']} | "
+            f"{_num(r['detected_after_s'], '.2f')} | {r['action']} | {_num(r['cleared_t_s'])} |"
+            for r in fault_timeline(s)
         ]
     sim = s.get("sim_events") or []
     if sim:

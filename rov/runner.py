@@ -3,8 +3,14 @@ one) and the four services as separate processes, shows progress, records every 
 DIR/mission.mcap, stops everything cleanly and writes DIR/summary.json (with the scenario's expectations
 evaluated), the figures and DIR/report.md. Exit code: 0 mission completed, 1 not completed, 2 bad input
 (including an output directory that cannot be created or that another run is using), 3 the mission ran but
-its log or summary could not be written completely (e.g. disk full; said on the terminal at once).
+its log or summary could not be written completely (e.g. disk full; said on the terminal at once), 4 a
+process kept crashing and its restarts ran out (the summary says which and why).
 `rov check` runs several scenarios and exits 0 only when every expectation holds.
+
+A process that exits while the mission runs (a crash, a SIGKILL) is restarted with the same arguments,
+on failure, up to the scenario's ``faults.restart_retries`` times with a short backoff; the scenario's
+process events (kill_service, hang_service, router_restart) are applied at their sim time (rov/supervisor.py).
+Every exit, restart and applied fault is on the terminal and in summary.json's ``process_faults``.
 
 Only the runner (to validate it before anything starts, and for the monitor) and Verdandi read the scenario
 file; the other services fetch it from Verdandi's queryable. Every child dies with the runner, even on
@@ -13,36 +19,48 @@ SIGKILL: the kernel sends it SIGTERM (PR_SET_PDEATHSIG) and its Node watches the
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import fcntl
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
+import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
 import zenoh
 
+from common.codec import DecodeError, decode
 from common.expect import describe, evaluate
-from common.messages import SERVICES, Message, model_for_key
+from common.messages import SERVICES, Clock, Message, key, model_for_key
 from common.scenario import Scenario, ScenarioError, load_scenario
-from common.session import ALIVE, PARENT_PID_ENV, make_config
+from common.session import ALIVE, make_config
+from rov.faults import FaultPlan, RestartPolicy, process_event_problems
 from rov.monitor import MissionMonitor
 from rov.recorder import Recorder, compare_counts, describe_os_error
+from rov.supervisor import ROUTER, Proc, Supervisor, spawn, stop_procs  # noqa: F401 - Proc: re-exported
 
 LOG_NAME = "mission.mcap"
 #: held (flock) for the whole run, so a second run cannot write into the same directory
 LOCK_NAME = "rov-run.lock"
 #: exit code: the mission ran, but its log or summary could not be written completely
 EXIT_OUTPUT_FAILED = 3
+#: exit code: a process kept crashing and the restart policy gave up (or it cannot be restarted)
+EXIT_SERVICE_FAILED = 4
+#: Frigg's mission journal, under the run's output directory (removed at the start of a run, so a fresh
+#: Frigg never resumes a previous run's mission; kept across restarts within the run)
+FRIGG_STATE = "frigg-state"
+#: how long `rov run` waits for the router it started to accept clients
+ROUTER_START_S = 60.0
+#: the main loop's period: how soon an exit is noticed and a due restart or SIGCONT happens
+POLL_S = 0.05
 #: the resolved scenario (seed override applied), stored in the log for `rov plot`
 SCENARIO_ATTACHMENT = "scenario.json"
 
@@ -60,38 +78,9 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-@dataclass
-class Proc:
-    name: str
-    popen: subprocess.Popen[bytes]
-    log: IO[bytes]
-
-
-PR_SET_PDEATHSIG = 1
-#: libc's prctl, looked up here so the child only calls it between fork and exec (Linux only)
-_PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
-
-
-def _die_with_parent() -> None:
-    """preexec_fn: the kernel sends the child SIGTERM when the runner dies, even by SIGKILL. Safe here: the
-    child execs a fresh Python right after, long before it opens zenoh."""
-    if _PRCTL is not None:
-        _PRCTL(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-
-
-def _spawn(name: str, argv: list[str], logdir: Path) -> Proc:
-    log = open(logdir / f"{name}.log", "wb")  # noqa: SIM115 - closed in _stop
-    # ROV_PARENT_PID: the child's Node also stops when we are gone (common.session.watch_parent)
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_PID_ENV: str(os.getpid())}
-    p = subprocess.Popen(
-        argv,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env=env,
-        start_new_session=True,
-        preexec_fn=_die_with_parent,  # only a prctl call before exec
-    )
-    return Proc(name, p, log)
+#: kept under their old names: the tests and tools that spawn children the runner's way use them
+_spawn = spawn
+_stop = stop_procs
 
 
 class OutputError(Exception):
@@ -139,30 +128,16 @@ def claim_output(out: Path, stale: tuple[str, ...] = ()) -> IO[str]:
     return lock
 
 
-def _stop(procs: list[Proc], grace_s: float = 3.0) -> dict[str, int | None]:
-    """SIGTERM everyone, wait up to ``grace_s``, then SIGKILL what is left."""
-    for p in procs:
-        if p.popen.poll() is None:
-            p.popen.send_signal(signal.SIGTERM)
-    deadline = time.monotonic() + grace_s
-    codes: dict[str, int | None] = {}
-    for p in procs:
-        try:
-            codes[p.name] = p.popen.wait(max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.popen.kill()
-            codes[p.name] = p.popen.wait()
-        p.log.close()
-    return codes
-
-
-def _open_client(endpoint: str, timeout_s: float) -> zenoh.Session:
+def _open_client(endpoint: str, timeout_s: float, alive: Callable[[], bool] | None = None) -> zenoh.Session:
+    """A client session to ``endpoint``, retried until ``timeout_s``; gives up early once ``alive`` (our own
+    router's process) says the router is gone."""
     deadline = time.monotonic() + timeout_s
+    config = make_config("client", [endpoint], None, 2.0)  # with make_config's fast reconnection
     while True:
         try:
-            return zenoh.open(make_config("client", [endpoint], None, 2.0))
+            return zenoh.open(config)
         except zenoh.ZError:
-            if time.monotonic() > deadline:
+            if time.monotonic() > deadline or (alive is not None and not alive()):
                 raise
             time.sleep(0.1)
 
@@ -225,10 +200,17 @@ def _await_reports(monitor: MissionMonitor, recorder: Recorder, timeout_s: float
     recorder.wait_for(monitor.published_counts(), max(0.5, deadline - time.monotonic()))
 
 
-def recording_summary(monitor: MissionMonitor, stats: dict[str, object]) -> dict[str, object]:
-    """The summary's ``recording``: published vs recorded per topic, and which services reported."""
+def recording_summary(
+    monitor: MissionMonitor, stats: dict[str, object], restarted: dict[str, int] | None = None
+) -> dict[str, object]:
+    """The summary's ``recording``: published vs recorded per topic, and which services reported.
+    ``restarted``: processes that ended during the run (a killed instance never reports its counts, so a
+    restarted service's topics are checked as recorded >= what its last instance published; a router
+    restart loses what was published while it was down, said as ``router_down``)."""
     recorded: dict[str, int] = stats["recorded"]  # type: ignore[assignment]
-    cmp = compare_counts(monitor.published_counts(), recorded)
+    restarted = restarted or {}
+    partial = {s for s in restarted if s != ROUTER}
+    cmp = compare_counts(monitor.published_counts(), recorded, partial)
     with monitor.lock:
         reported = sorted(monitor.published)
     return {
@@ -238,6 +220,8 @@ def recording_summary(monitor: MissionMonitor, stats: dict[str, object]) -> dict
         "services_reported": reported,
         "error": stats.get("error"),
         "lost": sum(stats.get("lost", {}).values()),  # type: ignore[union-attr]
+        "restarted": dict(sorted(restarted.items())),
+        "router_down": restarted.get(ROUTER, 0),
         **cmp,
     }
 
@@ -426,10 +410,17 @@ def run_mission(
     if realtime is not None and not (math.isfinite(realtime) and realtime > 0):
         print(f"error: --realtime must be a finite factor > 0, got {realtime}", file=sys.stderr)
         return 2, None
+    bad_events = process_event_problems(scenario.events)
+    if bad_events:
+        print(f"error: {scenario_path}: {'; '.join(bad_events)}", file=sys.stderr)
+        return 2, None
+    if connect is not None and any(e.event == "router_restart" for e in scenario.events):
+        say("rov run: warning: router_restart events are skipped: the router is not ours (--connect)")
     out = Path(out_dir)
     logdir = out / "logs"
     try:
         lock = claim_output(out, stale=tuple(f"logs/{n}.log" for n in ("router", *SERVICE_MODULES)))
+        shutil.rmtree(out / FRIGG_STATE, ignore_errors=True)  # a fresh run never resumes an old mission
     except OutputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2, None
@@ -442,42 +433,34 @@ def run_mission(
         return 2, None
     recorder.attach(SCENARIO_ATTACHMENT, "application/json", scenario.model_dump_json().encode())
     t_start = time.monotonic()
-    procs: list[Proc] = []
-    router: Proc | None = None
+    monitor.wall0 = t_start
     endpoint = connect or free_endpoint()
     session: zenoh.Session | None = None
     code = 1
     summary: dict[str, object] | None = None
     signals = _Signals(monitor)
+    policy = RestartPolicy(scenario.faults.restart_retries)
+    sup = Supervisor(logdir, policy, FaultPlan.from_events(scenario.events), monitor.note_process_fault, say, t_start)
     try:
         if connect is None:
-            router = _spawn("router", [sys.executable, "-m", "rov.cli", "router", "--listen", endpoint], logdir)
+            sup.start(ROUTER, [sys.executable, "-m", "rov.cli", "router", "--listen", endpoint])
         say(f"rov run: scenario {scenario.name} (seed {scenario.seed}), router {endpoint}, output {out}")
-        session = _open_client(endpoint, 10.0)
+        # a Python router can take many seconds to start on a loaded machine; its death ends the wait at once
+        router_up = (lambda: sup.managed[ROUTER].proc.popen.poll() is None) if connect is None else None
+        session = _open_client(endpoint, ROUTER_START_S if connect is None else 10.0, router_up)
         sub = attach_recorder(session, recorder)
-        common = ["--connect", endpoint, "--vehicle", vehicle]
-        seed_args = ["--seed", str(seed)] if seed is not None else []
-        for name, module in SERVICE_MODULES.items():
-            # only Verdandi reads the file; the others fetch the scenario from it (start_node)
-            argv = [sys.executable, "-m", module, *seed_args, *common]
-            if name == "verdandi":
-                argv += ["--scenario", scenario_path, "--exit-on-finish"]
-                argv += ["--realtime", repr(realtime)] if realtime else []
-            procs.append(_spawn(name, argv, logdir))
+        clock_sub = attach_clock(session, vehicle, sup.on_clock, sup.on_final_clock)
+        for name, argv in service_commands(scenario_path, endpoint, vehicle, seed, realtime, out).items():
+            sup.start(name, argv)
         limit = wall_timeout_s or max(120.0, 4.0 * scenario.limits.sim_time_s / (realtime or 1.0))
         last_print = 0.0
         aborted: str | None = None
-        while not monitor.finished.wait(0.25):
+        gave_up = False
+        while not monitor.finished.wait(POLL_S):
             now = time.monotonic()
-            dead = [p for p in procs + ([router] if router else []) if p.popen.poll() is not None]
-            # Verdandi exits right after publishing the final clock (--exit-on-finish: 0 if the mission
-            # completed, 1 if not): the run has ended and the monitor is about to see it, so that is no
-            # abort. Give its last samples time to land; only a run whose final clock never arrives aborted.
-            ended = [p.name for p in dead] == ["verdandi"] and dead[0].popen.returncode in (0, 1)
-            if ended and monitor.finished.wait(10.0):
-                break
-            if dead:
-                aborted = ", ".join(f"{p.name} (exit {p.popen.returncode})" for p in dead)
+            why = sup.poll(monitor.finished.is_set())
+            if why:
+                aborted, gave_up = why, sup.gave_up
                 break
             if now - t_start > limit:
                 aborted = f"wall-clock limit {limit:.0f} s"
@@ -489,21 +472,29 @@ def run_mission(
             # Verdandi exits once it has published the end of the run (--exit-on-finish); its samples
             # are then all at the router, so the quiet wait below only covers the last hop.
             with contextlib.suppress(subprocess.TimeoutExpired):
-                next(p for p in procs if p.name == "verdandi").popen.wait(10.0)
+                sup.managed["verdandi"].proc.popen.wait(10.0)
         _quiesce(monitor)  # the last events of the final step may still be on their way
         if signals.hit.is_set():
             aborted = aborted or "interrupted"
-        codes = _stop(procs)  # each service's last sample is its publish counts (Node.close)
+        sup.stop(set(SERVICE_MODULES))  # each service's last sample is its publish counts (Node.close)
+        codes: dict[str, int | None] = {n: sup.managed[n].proc.popen.returncode for n in SERVICE_MODULES}
         _await_reports(monitor, recorder)
+        clock_sub.undeclare()
         sub.undeclare()
-        rec = recording_summary(monitor, recorder.close())
+        restarted = sup.restarted()
+        rec = recording_summary(monitor, recorder.close(), restarted)
         tell = lambda *a: say("rov run:", *a)  # noqa: E731
-        summary, written = _finish(monitor, out, t_start, aborted, tell, exit_codes=codes, recording=rec)
+        summary, written = _finish(
+            monitor, out, t_start, aborted, tell, exit_codes=codes, restarts=restarted, recording=rec
+        )
         if plot and written and not rec["error"]:
             render_outputs(out, tell)
         elif plot:
             tell("figures and report skipped: the outputs are incomplete")
         code = _outcome_code(summary, written, rec, "rov run")
+        if gave_up and code != EXIT_OUTPUT_FAILED:
+            print(f"error: rov run: {aborted}", file=sys.stderr, flush=True)
+            code = EXIT_SERVICE_FAILED
     except zenoh.ZError as exc:
         print(f"error: cannot reach the zenoh router at {endpoint}: {exc}", file=sys.stderr)
         code = 1
@@ -511,15 +502,56 @@ def run_mission(
         print(f"error: rov run: {describe_os_error(exc)} ({getattr(exc, 'filename', None) or out})", file=sys.stderr)
         code = 1
     finally:
-        _stop(procs)
+        sup.stop(set(SERVICE_MODULES))
         recorder.close()
         if session is not None:
             session.close()
-        if router is not None:
-            _stop([router])
+        sup.stop({ROUTER})
         signals.restore()
         lock.close()  # last: until here the directory is ours
     return code, summary
+
+
+def service_commands(
+    scenario_path: str, endpoint: str, vehicle: str, seed: int | None, realtime: float | None, out: Path
+) -> dict[str, list[str]]:
+    """Each service's command line; a restart runs the same one. Only Verdandi reads the scenario file (the
+    others fetch it from its queryable); Frigg journals its mission state under ``out/frigg-state``, tagged
+    with this run's id, so a restarted Frigg resumes this run and never another's."""
+    common = ["--connect", endpoint, "--vehicle", vehicle]
+    run_id = uuid.uuid4().hex
+    seed_args = ["--seed", str(seed)] if seed is not None else []
+    cmds = {}
+    for name, module in SERVICE_MODULES.items():
+        argv = [sys.executable, "-m", module, *seed_args, *common]
+        if name == "verdandi":
+            argv += ["--scenario", scenario_path, "--exit-on-finish"]
+            argv += ["--realtime", repr(realtime)] if realtime else []
+        if name == "frigg":
+            argv += ["--state-dir", str(out / FRIGG_STATE), "--run-id", run_id]
+        cmds[name] = argv
+    return cmds
+
+
+def attach_clock(
+    session: zenoh.Session, vehicle: str, on_tick: Callable[[float], None], on_final: Callable[[], None] | None = None
+) -> zenoh.Subscriber:
+    """Verdandi's ticks, straight from zenoh (not through the recorder's queue, which can lag), so a
+    scripted fault lands within a step of its ``at_s``, and the final tick is known to have arrived even
+    while the recorder (which feeds the monitor) still works through a backlog on a loaded machine."""
+    ke = key(Clock, vehicle)
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        try:
+            clock = decode(sample.payload.to_bytes(), Clock, ke)
+        except DecodeError:
+            return
+        if not clock.final:
+            on_tick(clock.t_s)
+        elif on_final is not None:
+            on_final()
+
+    return session.declare_subscriber(ke, on_sample)
 
 
 def check_scenarios(

@@ -4,14 +4,16 @@ Each action has explicit start, finish and failure conditions (thesis 5.1.1, 5.2
 updated every step and answers with the command for the step and its :class:`ActionStatus`. As in py_trees'
 ``Behaviour.tick()``, the base class's :meth:`Action.update` does the bookkeeping every action shares, so no
 action can forget it: the time-out, the pause while the reactive layer drives the vehicle, and the status;
-a subclass only says what it commands and whether it is done (:meth:`Action.act`). Pure Python: no zenoh.
+a subclass only says what it commands and whether it is done (:meth:`Action.act`). An action also declares
+the sensors it cannot do without (``needs``): when Njord drops one of them (a frozen or jumping sensor,
+issue 13) the base class stops the action with a failure naming the sensor. Pure Python: no zenoh.
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import ClassVar
 
@@ -38,7 +40,9 @@ def nominal_timeout(distance_m: float, speed: float) -> float:
 
 @dataclass(frozen=True)
 class Inputs:
-    """What an action sees at step k: Njord's estimate, the obstacle feed and the battery of step k-1."""
+    """What an action sees at step k: Njord's estimate, the obstacle feed and the battery of step k-1;
+    the sensors Njord has dropped (NjordStatus of step k-1); how old the feed's newest report is (vehicle
+    seconds; 0 in lockstep, where the feed cannot be late) and whether the feed's process is known lost."""
 
     t: float
     nav: NavEstimate | None
@@ -46,6 +50,15 @@ class Inputs:
     nav_fresh: bool
     feed_fresh: bool
     battery: BatteryState | None = None
+    dropped: frozenset[str] = field(default_factory=frozenset)
+    feed_age_s: float = 0.0
+    feed_peer_lost: bool = False
+
+
+def sensor_failure(action: str, missing: frozenset[str]) -> str:
+    """The failure of an action stopped because Njord dropped sensors it needs (names them)."""
+    names = ", ".join(sorted(missing))
+    return f"{action} stopped: Njord dropped the {names} sensor{'s' if len(missing) > 1 else ''} it needs"
 
 
 class Action(ABC):
@@ -61,6 +74,9 @@ class Action(ABC):
     #: The action plans its own path round obstacles (Sampling, Charging): the reactive layer reports new
     #: obstacles to it instead of steering round them.
     uses_path_planning: ClassVar[bool] = False
+    #: The sensors (common.scenario.SENSOR_NAMES) the action cannot do without: when Njord drops one, the
+    #: action fails (``missing`` says which) and the supervision keeps station until it is back.
+    needs: ClassVar[frozenset[str]] = frozenset()
     # The bookkeeping below lives in class-level defaults, so dataclass subclasses need not declare it.
     #: Why the action failed ('' while it has not).
     failure: str = ""
@@ -71,6 +87,8 @@ class Action(ABC):
     timeout_s: float = math.inf
     #: Sim time the reactive layer drove the vehicle since the start.
     paused_s: float = 0.0
+    #: The needed sensors Njord had dropped when the action stopped for them (empty: it did not).
+    missing: frozenset[str] = frozenset()
 
     # -------------------------------------------------------------- what the supervision reads
     @property
@@ -100,11 +118,20 @@ class Action(ABC):
     def start(self, x: Inputs) -> None:
         """Start the clock, then the action's own start (:meth:`on_start`)."""
         self.started_at, self.paused_s, self.status = x.t, 0.0, ActionStatus.RUNNING
+        self.missing = frozenset()
         self.on_start(x)
 
     def update(self, x: Inputs) -> tuple[Command, ActionStatus]:
-        """The command for this step and the status: :meth:`act`'s, failed when a running action has
-        timed out (:meth:`timed_out`; finishing in the same step wins)."""
+        """The command for this step and the status: :meth:`act`'s; failed when a needed sensor is dropped
+        (checked first: acting on a frozen or jumping sensor is what must not happen) or when a running
+        action has timed out (:meth:`timed_out`; finishing in the same step wins)."""
+        missing = self.needs & x.dropped
+        if missing:
+            self.missing = frozenset(missing)
+            self.failure = sensor_failure(self.name, self.missing)
+            cmd, _ = self.act(x)
+            self.status = ActionStatus.FAILED
+            return cmd, ActionStatus.FAILED
         cmd, status = self.act(x)
         if status is ActionStatus.RUNNING and self.timed_out(x):
             self.failure, status = self.timeout_failure(x), ActionStatus.FAILED

@@ -141,6 +141,8 @@ def _length(points: Sequence[Vec3]) -> float:
 class MappingRun(Action):
     """Mapping: the fixed setpoints in order, resuming at the record's progress."""
 
+    needs: ClassVar[frozenset[str]] = frozenset({"altitude", "dvl"})  # the survey's height and track
+
     def __init__(self, rec: OpRecord) -> None:
         assert isinstance(rec.spec, MappingOperation)
         self.rec = rec
@@ -265,6 +267,7 @@ class SamplingRun(Action):
     Once inside, the sample is being taken: the time-out no longer applies."""
 
     uses_path_planning: ClassVar[bool] = True
+    needs: ClassVar[frozenset[str]] = frozenset({"altitude", "dvl"})  # holding still near the seabed
 
     def __init__(
         self, rec: OpRecord, obstacles: list[Obstacle], planner: PathPlanner, events: list[LocalEvent]
@@ -334,6 +337,7 @@ class ChargingRun(Action):
     of action time at the dock."""
 
     uses_path_planning: ClassVar[bool] = True
+    needs: ClassVar[frozenset[str]] = frozenset({"depth"})  # the descent onto the dock
 
     def __init__(
         self,
@@ -484,6 +488,9 @@ class LocalOps:
         self.current: Primitive | None = None
         self.plans = 0
         self.last_outcome: Any = None
+        #: Sensors an action stopped for (Njord dropped them): hold until they are all back, then replan.
+        self.waiting: frozenset[str] = frozenset()
+        self._sensor_hold: Command | None = None
 
     # -------------------------------------------------------------- queries for the supervision
     @property
@@ -626,9 +633,24 @@ class LocalOps:
         self.stack = [StateJob("initial")]
         self.current = None
 
+    def _await_sensors(self, act: Action, x: Inputs) -> None:
+        """``act`` stopped because Njord dropped sensors it needs: keep station where the vehicle is and
+        plan again (from what is left: Mapping keeps its progress) once they are all back."""
+        self.waiting = act.missing
+        self.current = None
+        self.stack = [StateJob("sensors_back")]
+        n = x.nav
+        self._sensor_hold = Command("StationKeeping", n.north, n.east, n.depth, n.heading) if n is not None else None
+
     def update(self, x: Inputs) -> tuple[Command | None, ActionStatus]:
         if x.battery is not None:
             self.set_battery(x.battery.low)
+        if self.waiting:
+            if self.waiting & x.dropped:
+                return self._sensor_hold, ActionStatus.RUNNING
+            names = ", ".join(sorted(self.waiting))
+            self.events.append(LocalEvent("trigger", f"{names} back from Njord: replanning", {"name": "sensors_back"}))
+            self.waiting, self._sensor_hold = frozenset(), None
         for _ in range(1000):  # bounded: each pass pops or refines a job
             if not self.stack:
                 return None, ActionStatus.FINISHED
@@ -658,8 +680,12 @@ class LocalOps:
                     return cmd, status
                 self.current = None
                 if status is ActionStatus.FAILED:
-                    self.failure = act.failure or f"{act.name} failed"
-                    self.events.append(LocalEvent("action_failed", self.failure, {"action": act.name}))
+                    why = act.failure or f"{act.name} failed"
+                    self.events.append(LocalEvent("action_failed", why, {"action": act.name}))
+                    if act.missing:  # not the operation's fault: wait for the sensors, then go on
+                        self._await_sensors(act, x)
+                        return self._sensor_hold, ActionStatus.RUNNING
+                    self.failure = why
                     return cmd, status
                 self.events.append(LocalEvent("action_finished", "", {"action": act.name}))
                 self.stack.pop()

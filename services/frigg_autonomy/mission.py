@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 from common.geometry import Vec2, Vec3
 from common.mathutil import bearing, dist2
@@ -97,6 +97,7 @@ class Descent(Action):
     depth allows, the vehicle holds SAFE_ALTITUDE_M above it and the action finishes there, recording the
     reachable depth in ``guarded_depth`` for the planner."""
 
+    needs: ClassVar[frozenset[str]] = frozenset({"depth"})  # a vertical move steers on the depth sensor
     depth: float
     at: Vec2 | None = None
     name: str = "Descent"

@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
+from common.alarms import AlarmEdge, AlarmLatch, alarm_data
 from common.events import is_due
 from common.geometry import Obstacle, Vec3
 from common.messages import EndState, MissionState, TargetDetection
@@ -50,7 +51,7 @@ from services.frigg_autonomy.policy import (
     Replanning,
     Trigger,
 )
-from services.frigg_autonomy.reactive import BEHAVIOURS, Reaction, ReactiveEvent, ReactiveInputs
+from services.frigg_autonomy.reactive import BEHAVIOURS, FEED_LOST_KEY, Reaction, ReactiveEvent, ReactiveInputs
 from services.frigg_autonomy.record import FriggEvent, MissionRecord
 from services.frigg_autonomy.tracking import TargetTracker, TrackingError
 
@@ -86,6 +87,7 @@ class Supervisor:
         s0 = initial_state(sc)
         # the mission's progress towards its goal
         self.end: Vec3 = s0.end
+        self.goal_changes: list[dict[str, Any]] = []  # {t_s, source, end}: the journal keeps them
         self.tracker = TargetTracker(s0.target)
         self.tracking: str | None = None  # the sensor whose detection moved the target (names the Transit)
         self.started = False
@@ -107,6 +109,12 @@ class Supervisor:
         self.k = 0
         self.t = 0.0
         self.hold: StationKeeping | None = None
+        #: Sensors a global action stopped for (Njord dropped them): keep station until they are back.
+        self.sensor_wait: frozenset[str] = frozenset()
+        # a mission restored from the journal (journal.py): the first plan is a "resumed" one
+        self.resume_pending = False
+        self.resume_at_site = False  # the Operation was in force: plan from the site, as the killed Frigg did
+        self.resumed_actions: set[str] = set()  # the actions in force then: their restart is marked resumed
 
     # -------------------------------------------------------------- what others read
     @property
@@ -183,6 +191,7 @@ class Supervisor:
     def goal_change(self, end: Point, source: str = "operator", t: float | None = None) -> str:
         """Move the mission's end; the ``goal_changed`` event tells the record which goal is in force."""
         self.end = (end.north, end.east, end.depth)
+        self.goal_changes.append({"t_s": self.t if t is None else t, "source": source, "end": self.end})
         msg = f"end moved to ({end.north}, {end.east}, {end.depth})"
         self.trigger("goal_change", msg)
         data = {"source": source, "north": end.north, "east": end.east, "depth": end.depth}
@@ -232,7 +241,14 @@ class Supervisor:
             cmd = self.hold_command(x)
         for e in self.local.take_events():
             self.record.emit(e.kind, x.t, e.message, {"layer": "local", **e.data})
-        return cmd, self.record.take_events()
+        events = self.record.take_events()
+        if self.resumed_actions:
+            for e in events:
+                name = e.data.get("action")
+                if e.kind == "action_started" and name in self.resumed_actions:
+                    e.data["resumed"] = True  # the same action going on after a restart, not a new one
+                    self.resumed_actions.discard(name)
+        return cmd, events
 
     def _step(self, x: Inputs, detections: Sequence[TargetDetection]) -> Command | None:
         if self.record.ended:
@@ -243,6 +259,12 @@ class Supervisor:
             self.record.state = "running"
             if not self._replan("initial", x):
                 return self.hold_command(x)
+        elif self.resume_pending:
+            self.resume_pending = False
+            ok = self._replan("resumed", x)
+            self.resume_at_site = False
+            if not ok:
+                return self.hold_command(x)
         self._scenario_events(x)
         self._detections(x, detections)
         if x.battery is not None and x.battery.low != self.battery_low:
@@ -251,6 +273,8 @@ class Supervisor:
                 msg = f"battery low ({x.battery.soc:.0%})"
                 self.record.emit("trigger", x.t, msg, {"name": "low_battery"})
                 self.local.set_battery(True)
+        if self.sensor_wait and not self._sensors_back(x):
+            return self.hold_command(x)
         self._handle_triggers(x)
         if self.record.state != "running":
             return self.hold_command(x)
@@ -314,6 +338,16 @@ class Supervisor:
                 self.tracking = e.source
                 self.trigger("target_moved", f"target estimate from {e.source}", source=e.source)
 
+    def _sensors_back(self, x: Inputs) -> bool:
+        """Holding for dropped sensors: False while one is still dropped; once all are back, replan from
+        here (True, unless no plan: the mission then ended)."""
+        if self.sensor_wait & x.dropped:
+            return False
+        names = ", ".join(sorted(self.sensor_wait))
+        self.sensor_wait = frozenset()
+        self.record.emit("trigger", x.t, f"{names} back from Njord: replanning", {"name": "sensors_back"})
+        return self._replan("sensors_back", x)
+
     def _handle_triggers(self, x: Inputs) -> None:
         todo, want = self.replanning.take(x.t)
         for tr in todo:
@@ -322,11 +356,17 @@ class Supervisor:
             self._request_replan(want, x)
 
     def _action_ended(self, act: Action, status: ActionStatus, x: Inputs) -> bool:
-        """Effects of a finished action, or the reaction to a failed one; False when the mission ended."""
+        """Effects of a finished action, or the reaction to a failed one; False when nothing goes on this
+        step (the mission ended, or it keeps station for dropped sensors)."""
         layer = "global"
         if status is ActionStatus.FAILED:
             why = act.failure or f"{act.name} failed"
             self.record.emit("action_failed", x.t, why, {"action": act.name, "layer": layer})
+            if act.missing:  # not the action's fault and no retry would help: hold until the sensors are back
+                self.sensor_wait = act.missing
+                self.record.drop_rest()
+                self.hold = None
+                return False
             kind = "action_timeout" if "timed out" in why else "action_failed"
             give_up = self.replanning.failed(act.name)
             if isinstance(act, Operation) or give_up:
@@ -369,7 +409,8 @@ class Supervisor:
     def _gstate(self, x: Inputs) -> GlobalState:
         assert x.nav is not None
         p = (x.nav.north, x.nav.east, x.nav.depth)
-        if isinstance(self.action, Operation) and self.operation_started and not self.operation_done:
+        at_site = isinstance(self.action, Operation) or self.resume_at_site
+        if at_site and self.operation_started and not self.operation_done:
             p = self.tracker.estimate.position  # the sub-planner moves the vehicle: globally it is at the site
         return GlobalState(
             p, self.tracker.estimate.position, self.end, self.started, self.operation_done, self.depth_cap
@@ -467,6 +508,8 @@ class Frigg:
     ) -> None:
         self.sup, self.reactive, self.execute = sup, reactive, execute
         self.last_t: float | None = None
+        #: The reactive layer's alarms (the feed lost): only their edges become events.
+        self.alarms = AlarmLatch()
 
     def step(
         self, x: Inputs, detections: Sequence[TargetDetection] = (), tension_alarm: bool = False
@@ -474,8 +517,19 @@ class Frigg:
         cmd, events = self.sup.step(x, detections)
         if self.reactive is None:
             return cmd, events
-        ri = ReactiveInputs(x.t, x.nav, x.obstacle, tension_alarm, cmd, self.sup.leg_start, self.sup.uses_path_planning)
+        ri = ReactiveInputs(
+            x.t,
+            x.nav,
+            x.obstacle,
+            tension_alarm,
+            cmd,
+            self.sup.leg_start,
+            self.sup.uses_path_planning,
+            feed_age_s=x.feed_age_s,
+            feed_peer_lost=x.feed_peer_lost,
+        )
         reaction, revents = self.reactive.update(ri)
+        events += self._alarm_edges(x)
         for e in revents:
             events.append(FriggEvent(e.kind, e.t, e.message, {"behaviour": e.behaviour, "layer": "reactive"}))
             action = reactive_action(e.behaviour)
@@ -494,6 +548,19 @@ class Frigg:
             act.pause(x.t - self.last_t)  # the overridden action is not acting: its clock stops, whatever it is
         self.last_t = x.t
         return out, events
+
+    def _alarm_edges(self, x: Inputs) -> list[FriggEvent]:
+        """The reactive layer's alarms that were raised or cleared this step, as alarm events."""
+        alarms: Callable[[], dict[str, tuple[str, str]]] | None = getattr(self.reactive, "alarms", None)
+        now = alarms() if alarms is not None else {}
+        out = []
+        for ch in self.alarms.update({k: m for k, (m, _) in now.items()}):
+            raised = ch.edge is AlarmEdge.RAISED
+            action = now[ch.code][1] if raised else "resumed"
+            after = x.feed_age_s if raised and ch.code == FEED_LOST_KEY else None
+            text = ch.message if raised else f"cleared: {ch.message}"
+            out.append(FriggEvent(ch.edge.value, x.t, text, alarm_data(ch, action=action, detected_after_s=after)))
+        return out
 
 
 class ReactiveLayerLike(Protocol):

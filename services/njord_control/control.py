@@ -4,8 +4,10 @@ setpoint in force and the joystick command, and passes mode requests to :meth:`C
 
 Modes (thesis 6.1.2): station keeping (hold the pose at the moment of switching), manual (joystick
 rates), waypoint tracking (a list of waypoints, stop and go) and autonomy (Frigg's setpoints, thesis
-table 5.1). In autonomy, a setpoint older than ``setpoint_timeout_s`` of sim time makes Njord keep
-station and raise an alarm until setpoints return.
+table 5.1). In autonomy, a setpoint older than ``setpoint_timeout_s`` of sim time (the scenario's
+``faults.setpoint_timeout_s``) makes Njord keep station and raise an alarm until setpoints return: that is
+what a dead or hung Frigg looks like from here. The observer's sensor faults (frozen, jumped: dropped from
+the fusion) come out beside the control alarm, one alarm each.
 """
 
 from __future__ import annotations
@@ -22,8 +24,10 @@ from services.njord_control.allocation import make_allocator
 from services.njord_control.guidance import HOLD_SPEED, Reference, ReferenceModel, Target
 from services.njord_control.observer import NavState, ObserverNoise, make_observer
 from services.njord_control.pid import NonlinearPID
+from services.njord_control.sensor_health import SensorFault
 
-#: Autonomy without a setpoint for longer than this (sim time) falls back to station keeping.
+#: Autonomy without a setpoint for longer than this (sim time) falls back to station keeping; the
+#: default of the scenario's ``faults.setpoint_timeout_s``, which the service passes in.
 SETPOINT_TIMEOUT_S = 1.0
 #: A joystick command older than this (sim time) counts as released: rates go to zero.
 MANUAL_TIMEOUT_S = 1.0
@@ -61,6 +65,10 @@ class ControlOutput:
     tau: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     waypoint_index: int | None = None
     alarm_code: NjordAlarm = NjordAlarm.NONE
+    #: the observer's active sensor faults (each an alarm of its own; the sensor is out of the fusion)
+    sensor_faults: list[SensorFault] = field(default_factory=list)
+    #: for the setpoint timeout: how old the setpoint in force is (s), None when the alarm is not raised
+    setpoint_age_s: float | None = None
 
 
 @dataclass
@@ -97,9 +105,18 @@ class Controller:
         params = self.vehicle.control
         if self.turn_first is not None:
             params = params.model_copy(update={"turn_first": self.turn_first})
+        if not (math.isfinite(self.setpoint_timeout_s) and self.setpoint_timeout_s > 0):
+            raise ValueError(f"setpoint_timeout_s must be a positive time in seconds, got {self.setpoint_timeout_s!r}")
         self.params = params
-        self.observer = make_observer(self.observer_name, self.vehicle, self.net_buoyancy_n, self.noise, self.vessel)
         self.alloc = make_allocator(self.vehicle, self.allocator_name)
+        self.initial_mode: NjordMode = self.mode
+        self.reset()
+
+    def reset(self) -> None:
+        """Start over as at launch, for a new run (Verdandi restarted): a fresh estimator that converges on
+        the new sensors, no setpoint, hold or waypoints from the old run, the initial mode."""
+        self.mode = self.initial_mode
+        self.observer = make_observer(self.observer_name, self.vehicle, self.net_buoyancy_n, self.noise, self.vessel)
         mf = self.alloc.max_force()
         self.pid = NonlinearPID(
             self.vehicle, self.net_buoyancy_n, (float(mf[0]), float(mf[1]), float(mf[2]), float(mf[3]))
@@ -149,10 +166,13 @@ class Controller:
         self, nav: NavState, sp: Setpoint | None, t: float
     ) -> tuple[Target, NjordMode, NjordAlarm, str]:
         age = t - sp.t_s if sp is not None else t - (self.start_t if self.start_t is not None else t)
-        if sp is None or age > self.setpoint_timeout_s:
+        if sp is not None and sp.t_s > t + self.setpoint_timeout_s:  # far in the future: an earlier run's
+            sp, age = None, t - (self.start_t if self.start_t is not None else t)
+        expired = age >= self.setpoint_timeout_s - 1e-9  # at the timeout, not a step later
+        if sp is None or expired:
             if self.hold is None:
                 self.hold = _hold_at(nav)
-            if sp is None and age <= self.setpoint_timeout_s:
+            if sp is None and not expired:
                 return self.hold, "autonomy", NjordAlarm.NONE, ""  # the first setpoint is on its way
             msg = f"no setpoint for {age:.1f} s: station keeping"
             return self.hold, "station_keeping", NjordAlarm.SETPOINT_TIMEOUT, msg
@@ -186,11 +206,13 @@ class Controller:
         if self.start_t is None:
             self.start_t = t
         nav = self.observer.update(sensors, dt, self.last_tau)
+        faults = self.observer.health.faults if self.observer.health is not None else []
         if nav is None:
             self.last_tau = (0.0, 0.0, 0.0, 0.0)
             n = self.alloc.n
             msg, no_fix = "no navigation fix yet", NjordAlarm.NO_NAV_FIX
-            return ControlOutput(None, [0.0] * n, False, [False] * n, self.mode, msg, alarm_code=no_fix)
+            return ControlOutput(None, [0.0] * n, False, [False] * n, self.mode, msg, alarm_code=no_fix,
+                                 sensor_faults=faults)  # fmt: skip
         self._apply_pending(nav)
         if self.model is None:
             self.model = ReferenceModel.at(self.params, nav.north, nav.east, nav.depth, nav.psi)
@@ -228,9 +250,11 @@ class Controller:
         self.pid.integrate(nav, ref, dt, out.scale_surge_sway >= 1.0 - 1e-9, out.scale_heave_yaw >= 1.0 - 1e-9)
         self.last_tau = out.tau
         self.alarm = alarm
-        return ControlOutput(
-            nav, out.rpm, out.saturated, out.thruster_saturated, shown, alarm, ref, tau, wp_index, alarm_code=code
-        )
+        age = None
+        if code is NjordAlarm.SETPOINT_TIMEOUT:
+            age = t - setpoint.t_s if setpoint is not None else t - self.start_t
+        return ControlOutput(nav, out.rpm, out.saturated, out.thruster_saturated, shown, alarm, ref, tau, wp_index,
+                             alarm_code=code, sensor_faults=faults, setpoint_age_s=age)  # fmt: skip
 
 
 def _hold_at(nav: NavState) -> Target:

@@ -6,21 +6,26 @@ horizontal water current (NED, m/s, it enters through the damping of the velocit
 water) and force biases in heave (buoyancy mismatch, N) and yaw (N m). The prediction uses the
 thrust Njord commanded, so the filter dead-reckons on its model and the DVL through USBL gaps.
 Samples that are NaN, out of range or far outside the innovation gate are rejected and counted per
-sensor; a sensor repeating its last sample (same ``t_s``) is not used twice.
+sensor; a sensor repeating its last sample (same ``t_s``) is not used twice. A sensor that freezes (fresh
+samples repeating the same values) or jumps (fresh samples outside the gate, several in a row) is dropped
+from the fusion until it is healthy again (sensor_health.py); its faults are the observer's quality alarms.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.alarms import Fault
 from common.mathutil import wrap_angle
 from common.messages import Measurement, Sensors
 from common.scenario import SensorNoise
 from common.vehicle import VehicleParams
+from services.njord_control.sensor_health import SensorHealth, configured_std
 
 N_STATE = 12
 IN, IE, ID, IPSI, IU, IV, IW, IR, ICN, ICE, IBZ, IBPSI = range(N_STATE)
@@ -36,6 +41,12 @@ FIELDS: dict[str, tuple[str, int, float, float]] = {
     "sway": ("dvl", IV, -10.0, 10.0),
 }
 SENSORS = ("usbl", "depth", "compass", "gyro", "dvl", "altitude")
+#: A gap between sensor messages is predicted for this many steps at most (5 s at 10 Hz: past that, the
+#: model alone is worth little and the fixes, through the gate widened by the prediction, take over).
+MAX_PREDICT_STEPS = 50
+#: Steps of inputs kept to undo a frozen sensor's copies once the freeze is found (its first copy is at most
+#: FREEZE_S plus one sample period old then: 3 s covers a 1 Hz USBL at 10 Hz steps).
+HISTORY_STEPS = 30
 #: Inputs the quality figure counts (altitude is not needed to control).
 CORE = ("north", "east", "depth", "heading", "yaw_rate", "surge", "sway")
 
@@ -78,6 +89,9 @@ class ObserverNoise:
     q_current: float = 1e-5
     q_bias_z: float = 1.0
     q_bias_psi: float = 0.1
+    #: the scenario's own noise per sensor, before the floors above (the freeze rule needs the truth: a
+    #: sensor configured without noise may repeat itself); () = the filter's values (and 5 cm of altitude)
+    configured: tuple[tuple[str, float], ...] = ()
 
     @classmethod
     def from_sensor_noise(cls, nz: SensorNoise) -> ObserverNoise:
@@ -89,7 +103,29 @@ class ObserverNoise:
             heading_rad=math.radians(max(nz.heading_deg, 0.05)),
             yaw_rate_rad_s=math.radians(max(nz.yaw_rate_deg_s, 0.01)),
             velocity_mps=max(nz.velocity_mps, 0.001),
+            configured=tuple(configured_std(nz).items()),
         )
+
+    def sensor_std(self) -> dict[str, float]:
+        """Each sensor's noise as configured (the freeze rule's premise)."""
+        if self.configured:
+            return dict(self.configured)
+        return {"usbl": self.position_m, "depth": self.depth_m, "compass": self.heading_rad,
+                "gyro": self.yaw_rate_rad_s, "dvl": self.velocity_mps, "altitude": 0.05}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Step:
+    """One step as the filter saw it: the estimate before it, and its inputs."""
+
+    t: float | None
+    x: np.ndarray
+    p: np.ndarray
+    sens: Sensors
+    fresh: dict[str, bool]
+    good: dict[str, bool]
+    tau: tuple[float, float, float, float]
+    dt: float
 
 
 def _good(m: Measurement, lo: float, hi: float) -> bool:
@@ -105,15 +141,17 @@ class EkfObserver:
     net_buoyancy_n: float
     noise: ObserverNoise = field(default_factory=ObserverNoise)
     vessel: tuple[float, float] | None = None  # surface vessel (USBL) north, east; None: noise floor only
-    gate_sigma: float = 6.0  # an innovation beyond this many standard deviations is rejected ...
-    max_gated: int = 5  # ... unless this many in a row were: then the filter re-synchronises on it
+    gate_sigma: float = 6.0  # an innovation beyond this many standard deviations is rejected (runs: health)
     max_age_s: float = 3.0  # a sample older than this counts as missing in the quality figure
     x: np.ndarray | None = None
+    t: float | None = None  # the time the estimate is for (the last sensors' ``t_s``)
     p: np.ndarray | None = None
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SENSORS, 0))
     last_t: dict[str, float] = field(default_factory=dict)
-    gated_run: dict[str, int] = field(default_factory=dict)
     altitude: float | None = None
+    health: SensorHealth | None = None  # None: from the noise
+    #: the last steps' inputs and the estimate before each, to fold them in again without a sensor found bad
+    history: deque[_Step] = field(default_factory=lambda: deque(maxlen=HISTORY_STEPS))
 
     def __post_init__(self) -> None:
         self.m4 = np.array(self.vehicle.mass4(), dtype=float)
@@ -123,6 +161,8 @@ class EkfObserver:
         pose = (nz.q_pos, nz.q_pos, nz.q_pos, nz.q_psi)
         vel = (nz.q_vel, nz.q_vel, nz.q_vel, nz.q_yaw_rate)
         self.q = np.array([*pose, *vel, nz.q_current, nz.q_current, nz.q_bias_z, nz.q_bias_psi])
+        if self.health is None:
+            self.health = SensorHealth(std=nz.sensor_std())
 
     @property
     def total_rejected(self) -> int:
@@ -192,25 +232,43 @@ class EkfObserver:
         p[:] = f @ p @ f.T
         p[np.diag_indices(N_STATE)] += self.q * dt
 
-    def _correct(self, i: int, innovation: float, std: float, name: str) -> bool:
-        """Scalar update of state ``i`` from field ``name``; False (nothing changed) if the innovation
-        fails the gate."""
+    def _sigmas(self, i: int, innovation: float, std: float) -> float:
+        """An innovation of state ``i`` in standard deviations of its prediction (beyond ``gate_sigma``: gated)."""
+        assert self.p is not None
+        return abs(innovation) / math.sqrt(self.p[i, i] + std * std)
+
+    def _predict_to(self, t_s: float, tau: tuple[float, float, float, float], dt: float) -> None:
+        """Predict over the time since the last sensors, in steps of at most ``dt``. In lockstep that is one
+        step of exactly ``dt``; in real time a late or missed message must not make the dead-reckoning run
+        behind (or, seen twice, ahead of) the vehicle, or the next fixes would look like jumps."""
+        elapsed = dt if self.t is None else t_s - self.t
+        self.t = t_s if self.t is None else max(self.t, t_s)
+        if abs(elapsed - dt) < 1e-6:
+            self._predict(tau, dt)
+            return
+        if elapsed <= 0.0:
+            return  # the same sensors again (or older): nothing has moved
+        n = math.ceil(elapsed / dt - 1e-6)
+        for _ in range(min(n, MAX_PREDICT_STEPS)):
+            self._predict(tau, elapsed / n)
+
+    def _correct(self, i: int, innovation: float, std: float, resync: bool = False) -> None:
+        """Scalar update of state ``i``; ``resync``: the estimate is off, not the sensor (widen it first)."""
         x, p = self.x, self.p
         assert x is not None and p is not None
+        if resync:
+            p[i, i] += innovation * innovation
         s = p[i, i] + std * std
-        if innovation * innovation > self.gate_sigma**2 * s:
-            run = self.gated_run.get(name, 0) + 1
-            self.gated_run[name] = run
-            if run <= self.max_gated:
-                return False
-            p[i, i] += innovation * innovation  # many in a row: the estimate is off, not the sensor
-            s = p[i, i] + std * std
-        self.gated_run[name] = 0
         k = p[:, i] / s
         x += k * innovation
         p -= np.outer(k, p[i, :])
         x[IPSI] = wrap_angle(x[IPSI])
-        return True
+
+    def _innovation(self, sens: Sensors, f: str) -> float:
+        assert self.x is not None
+        i = FIELDS[f][1]
+        y = float(getattr(sens, f).value - self.x[i])
+        return wrap_angle(y) if i == IPSI else y
 
     # ------------------------------------------------------------------ step
 
@@ -218,6 +276,8 @@ class EkfObserver:
         self, sens: Sensors, dt: float, tau: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     ) -> NavState | None:
         """Fold one step's sensors into the estimate; None until position, depth and heading arrived."""
+        health = self.health
+        assert health is not None
         fresh: dict[str, bool] = {}
         for f in (*FIELDS, "altitude"):
             m = getattr(sens, f)
@@ -231,38 +291,110 @@ class EkfObserver:
             m = getattr(sens, f)
             # a flag the sensor raised itself (no bottom lock) is not a rejection; garbage is
             if fresh[f] and m.valid and not good[f]:
-                bad_sensors.add(FIELDS[f][0] if f in FIELDS else "altitude")
+                bad_sensors.add(_sensor_of(f))
+        sampled = self._track(sens, fresh, good)
         if self.x is None:
             if not all(good[f] for f in ("north", "east", "depth", "heading")):
                 for b in bad_sensors:
                     self.rejected[b] += 1
                 return None
             self.x = self._start(sens)
+            self.t = sens.t_s
+            for sensor in sampled:
+                health.judge(sensor, sens.t_s, gated=False)
         else:
-            self._predict(tau, dt)
-            nz = self.noise
-            stds = {
-                "north": self._usbl_std(self.x),
-                "east": self._usbl_std(self.x),
-                "depth": nz.depth_m,
-                "heading": nz.heading_rad,
-                "yaw_rate": nz.yaw_rate_rad_s,
-                "surge": nz.velocity_mps,
-                "sway": nz.velocity_mps,
-            }
-            for f, (sensor, i, _, _) in FIELDS.items():
-                if not (fresh[f] and good[f]):
-                    continue
-                y = getattr(sens, f).value - self.x[i]
-                if i == IPSI:
-                    y = wrap_angle(y)
-                if not self._correct(i, y, stds[f], f):
-                    bad_sensors.add(sensor)
+            before = _Step(self.t, self.x.copy(), self.p.copy(), sens, fresh, good, tau, dt)  # type: ignore[union-attr]
+            was = {f.key for f in health.faults}
+            self._predict_to(sens.t_s, tau, dt)
+            gated, off = self._fuse(sens, fresh, good, set(health.dropped_sensors))
+            bad_sensors |= gated
+            stds = self._stds()
+            for sensor in sampled:
+                if health.judge(sensor, sens.t_s, sensor in gated, sensor not in off):
+                    for f in FIELDS:  # out of the gate for so long that the estimate must be what is off
+                        if _sensor_of(f) == sensor and fresh[f] and good[f]:
+                            self._correct(FIELDS[f][1], self._innovation(sens, f), stds[f], resync=True)
+            self.history.append(before)
+            for fault in health.faults:
+                if fault.key not in was and fault.code is Fault.SENSOR_FROZEN:
+                    self._refuse(sens.t_s - fault.detected_after_s, set(health.dropped_sensors))
         for b in bad_sensors:
             self.rejected[b] += 1
-        if fresh["altitude"] or not good["altitude"]:
+        if health.dropped("altitude"):
+            self.altitude = None
+        elif fresh["altitude"] or not good["altitude"]:
             self.altitude = sens.altitude.value if good["altitude"] else None
-        return self.nav(sens.t_s, good)
+        usable = {f: ok and not health.dropped(_sensor_of(f)) for f, ok in good.items()}
+        return self.nav(sens.t_s, usable)
+
+    def _fuse(
+        self, sens: Sensors, fresh: dict[str, bool], good: dict[str, bool], dropped: set[str]
+    ) -> tuple[set[str], set[str]]:
+        """Correct the predicted estimate with the step's fresh, usable fields, except those of ``dropped``
+        sensors and those outside the gate; the sensors that failed the gate, and those off the tighter
+        gate a dropped sensor must pass to come back."""
+        assert self.health is not None
+        stds = self._stds()
+        gated: set[str] = set()
+        off: set[str] = set()
+        for f, (sensor, i, _, _) in FIELDS.items():
+            if not (fresh[f] and good[f]):
+                continue
+            y = self._innovation(sens, f)
+            z = self._sigmas(i, y, stds[f])
+            if z > self.health.clear_sigma:
+                off.add(sensor)
+            if z > self.gate_sigma:
+                gated.add(sensor)
+            elif sensor not in dropped:
+                self._correct(i, y, stds[f])
+        return gated, off
+
+    def _refuse(self, since_t: float, dropped: set[str]) -> None:
+        """A freeze is found only after its copies were fused for a while (``FREEZE_S``): they dragged the
+        estimate (a descent's depth rate and the heave bias towards zero, and with them the dead-reckoning
+        that follows). Go back to before the first copy and fold the steps since in again without the
+        dropped sensors (the other sensors' samples, as they were; no bookkeeping is redone)."""
+        steps = list(self.history)
+        start = next((j for j, st in enumerate(steps) if st.sens.t_s >= since_t - 1e-9), None)
+        if start is None:
+            return
+        first = steps[start]
+        self.t, self.x, self.p = first.t, first.x.copy(), first.p.copy()
+        for st in steps[start:]:
+            self._predict_to(st.sens.t_s, st.tau, st.dt)
+            self._fuse(st.sens, st.fresh, st.good, dropped)
+
+    def _stds(self) -> dict[str, float]:
+        assert self.x is not None
+        nz = self.noise
+        return {
+            "north": self._usbl_std(self.x),
+            "east": self._usbl_std(self.x),
+            "depth": nz.depth_m,
+            "heading": nz.heading_rad,
+            "yaw_rate": nz.yaw_rate_rad_s,
+            "surge": nz.velocity_mps,
+            "sway": nz.velocity_mps,
+        }
+
+    def _track(self, sens: Sensors, fresh: dict[str, bool], good: dict[str, bool]) -> list[str]:
+        """Hand every sensor's fresh sample to the health monitor (its values when all its fields are usable,
+        else a break in its repeats); the sensors that had a usable fresh sample."""
+        assert self.health is not None
+        fields: dict[str, list[str]] = {}
+        for f in (*FIELDS, "altitude"):
+            fields.setdefault(_sensor_of(f), []).append(f)
+        sampled = []
+        for sensor, fs in fields.items():
+            if not any(fresh[f] for f in fs):
+                continue
+            if all(good[f] for f in fs):
+                self.health.sample(sensor, sens.t_s, tuple(float(getattr(sens, f).value) for f in fs))
+                sampled.append(sensor)
+            else:
+                self.health.interrupt(sensor)
+        return sampled
 
     def nav(self, t: float, good: dict[str, bool]) -> NavState:
         x, p = self.x, self.p
@@ -284,6 +416,10 @@ class EkfObserver:
             rejected=self.total_rejected,
             pos_std_m=math.sqrt(max(0.0, p[IN, IN] + p[IE, IE])),
         )
+
+
+def _sensor_of(f: str) -> str:
+    return FIELDS[f][0] if f in FIELDS else "altitude"
 
 
 #: Observers by name (a scenario-free factory: vehicle, net buoyancy, noise, vessel).

@@ -3,15 +3,19 @@
 Lockstep (default): after publishing step k it waits until Njord, Frigg and the obstacle feed have
 acknowledged step k, then integrates to k+1 under Njord's step-k thruster command. Real time
 (``--realtime F``): ticks at F times wall-clock rate and never waits; a late command leaves the last
-one in force. The physics is sim.py; this declares what the service consumes, produces and serves, and
-common.service_runner runs it (the variant that owns the clock).
+one in force, but only for ``faults.esc_timeout_s`` of vehicle time: then the ESC watchdog (esc.py) runs
+the thrusters at zero rpm, as a real ESC does when its command stream stops. The physics is sim.py; this
+declares what the service consumes, produces and serves, and common.service_runner runs it (the variant
+that owns the clock).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 
+from common.alarms import AlarmEdge, AlarmLatch, Fault, alarm_data, alarm_key
 from common.codec import DecodeError, parse_json
 from common.events import TIME_TOLERANCE_S
 from common.messages import (
@@ -30,12 +34,13 @@ from common.messages import (
     TetherTension,
     ThrusterCommand,
 )
-from common.scenario import Scenario, ScenarioError, parse_event
+from common.scenario import PROCESS_EVENTS, Scenario, ScenarioError, parse_event
 from common.service import ClockOwner, Context, Input, Outbox, Output, Query, StepInputs
 from common.service_runner import parser as service_parser
 from common.service_runner import run
 from common.session import SCENARIO_KEY
 from common.vehicle import load_vehicle
+from services.verdandi_sim.esc import EscWatchdog
 from services.verdandi_sim.sim import Simulator
 
 
@@ -52,6 +57,9 @@ def parse_injection(payload: bytes | None) -> tuple[object | None, InjectReply]:
         spec = parse_event(data)
     except ScenarioError as exc:
         return None, InjectReply(accepted=False, error=str(exc))
+    if spec.event in PROCESS_EVENTS:
+        return None, InjectReply(accepted=False, error=f"{spec.event} is a process fault: `rov run` applies it from "
+                                 "the scenario's events; Verdandi cannot inject it")  # fmt: skip
     return spec, InjectReply(accepted=True, event=spec.event)
 
 
@@ -79,6 +87,9 @@ class Verdandi(ClockOwner):
         super().__init__(scenario, args, ctx)
         self.sim = Simulator(scenario, load_vehicle(scenario.vehicle.model))  # the scenario validated that it loads
         self.rpm = (0.0,) * self.sim.params.n_thrusters
+        self.esc = EscWatchdog(scenario.faults.esc_timeout_s, self.sim.dt)
+        self.alarms = AlarmLatch()
+        self.wall_clock = time.monotonic  # the ESC watchdog's second opinion in real time (tests replace it)
 
     @property
     def step_index(self) -> int:
@@ -129,14 +140,8 @@ class Verdandi(ClockOwner):
 
     def advance(self, x: StepInputs) -> str:
         cmd, status = x.get("thrusters"), x.get("status")
-        if cmd is not None:
-            expanded = self.sim.command(cmd.rpm)
-            if expanded is not None:
-                self.rpm = expanded
-            else:
-                self.ctx.log.warning("thruster command with %d channels ignored (vehicle has %d thrusters, %d "
-                                     "channels)", len(cmd.rpm), len(self.rpm),
-                                     len(self.sim.params.channels) or len(self.rpm))  # fmt: skip
+        wall = None if x.clock.lockstep else self.wall_clock() * self.args.realtime  # vehicle-time scale
+        self._drive(x.k, x.clock.t_s, cmd, wall)
         if status is not None and status.end_state is not None:
             return f"mission {status.end_state}: {status.reason}".rstrip(": ")
         limit = self.scenario.limits.sim_time_s
@@ -150,6 +155,34 @@ class Verdandi(ClockOwner):
             self.ctx.event("collision", f"hit {what}", t_s=self.sim.t, step=self.sim.step_index, what=c.what,
                            obstacle_id=c.obstacle_id, north=c.north, east=c.east, depth=c.depth)  # fmt: skip
         return ""
+
+    def _drive(self, k: int, t: float, cmd: ThrusterCommand | None, wall_s: float | None = None) -> None:
+        """Set the rpm the ESCs run at this step: the newest command if it is fresh and well formed; the one
+        in force while the stream is only late; zero rpm once it has been silent for the ESC timeout (the
+        watchdog, with one alarm when it trips and one when fresh commands return)."""
+        expanded = None
+        if cmd is not None:
+            expanded = self.sim.command(cmd.rpm)
+            if expanded is None:
+                self.ctx.log.warning("thruster command with %d channels ignored (vehicle has %d thrusters, %d "
+                                     "channels)", len(cmd.rpm), len(self.rpm),
+                                     len(self.sim.params.channels) or len(self.rpm))  # fmt: skip
+        verdict = self.esc.update(k, cmd.step if cmd is not None and expanded is not None else None, wall_s)
+        if verdict.apply and expanded is not None:
+            self.rpm = expanded
+        elif verdict.tripped:
+            self.rpm = (0.0,) * self.sim.params.n_thrusters
+        code = alarm_key(Fault.ESC_WATCHDOG) if verdict.tripped else ""
+        message = f"no fresh thruster command for {self.esc.timeout_s:g} s: thrusters at zero rpm"
+        for ch in self.alarms.set(code, message):
+            raised = ch.edge is AlarmEdge.RAISED
+            if raised:
+                text, data = ch.message, alarm_data(ch, action="thrusters at zero rpm",
+                                                    detected_after_s=verdict.stale_s)  # fmt: skip
+            else:
+                text, data = "thruster commands back: ESC watchdog cleared", alarm_data(ch)
+            self.ctx.event(ch.edge.value, text, t_s=t, step=k, **data)
+            (self.ctx.log.warning if raised else self.ctx.log.info)("t=%.1f s %s", t, text)
 
     def _flush_log(self) -> None:
         for a in self.sim.take_log():

@@ -2,7 +2,10 @@
 its own rate, adds its bias and white noise from its own seeded random stream, and loses a sample
 with its dropout probability. Between samples the last one is repeated with its own time stamp
 (``t_s``), so a consumer can tell a fresh sample from a stale one. Injected faults: a dropout (no
-samples for a while) and NaN values (the sensor claims a valid sample that is garbage).
+samples for a while), NaN values (the sensor claims a valid sample that is garbage), a freeze (new
+samples, newly stamped, that repeat bit for bit the values the sensor had when it froze: a hung driver,
+which a time stamp check cannot catch) and a jump (every sample offset by a constant: a glitch or a
+multipath jump).
 
 One random stream per sensor, and every sample draws the same numbers whether or not it is lost: a
 change to one sensor's settings never shifts another's noise, so runs stay comparable. Pure apart
@@ -44,6 +47,10 @@ class Channel:
     last: dict[str, Measurement] = field(default_factory=dict)
     dropout_until: float = -1.0
     nan_until: float = -1.0
+    frozen_until: float = -1.0
+    frozen: dict[str, tuple[float, bool]] | None = None  # field -> (value, valid) held while frozen
+    jump_until: float = -1.0
+    jump: float = 0.0
     samples: int = 0
     lost: int = 0
 
@@ -79,13 +86,30 @@ class SensorSuite:
             for name in SENSOR_NAMES
         }
 
-    def fault(self, sensor: str, kind: str, until: float) -> None:
-        """Start an injected fault: ``kind`` is "dropout" or "nan", active until sim time ``until``."""
+    def fault(self, sensor: str, kind: str, until: float, offset: float = 0.0) -> None:
+        """Start an injected fault, active until sim time ``until``: ``kind`` is "dropout", "nan", "freeze"
+        (hold the values the sensor reports now; a second freeze while frozen only extends it) or "jump"
+        (add ``offset`` to each field; a second jump replaces the offset)."""
         ch = self.channels[sensor]
         if kind == "dropout":
             ch.dropout_until = max(ch.dropout_until, until)
-        else:
+        elif kind == "nan":
             ch.nan_until = max(ch.nan_until, until)
+        elif kind == "freeze":
+            if ch.frozen is None:
+                ch.frozen = {f: (m.value, m.valid) for f, m in ch.last.items()} or None  # none yet: the next one
+            ch.frozen_until = max(ch.frozen_until, until)
+        elif kind == "jump":
+            ch.jump, ch.jump_until = offset, max(ch.jump_until, until)
+        else:
+            raise ValueError(f"unknown sensor fault {kind!r}")
+
+    def _jumped(self, name: str, values: list[float], offset: float) -> list[float]:
+        """``values`` offset by ``offset``: metres, m/s for the DVL's velocities, radians for compass and gyro
+        (the compass wrapped to [-pi, pi))."""
+        if name == "compass":
+            return [wrap_angle(x + offset) for x in values]
+        return [x + offset for x in values]
 
     def usbl_std(self, s: State) -> float:
         """USBL noise per axis: a floor plus a part growing with the slant range from the vessel."""
@@ -128,7 +152,18 @@ class SensorSuite:
                 else:
                     if t < ch.nan_until:
                         values, valid = [NAN] * len(values), True
-                    ch.last = {f: Measurement(value=x, t_s=t, valid=valid) for f, x in zip(fields, values, strict=True)}
+                    if t < ch.jump_until:
+                        values = self._jumped(name, values, ch.jump)
+                    held = ch.frozen if t < ch.frozen_until else None
+                    if t < ch.frozen_until and held is None:  # frozen before its first sample: hold this one
+                        held = ch.frozen = {f: (x, valid) for f, x in zip(fields, values, strict=True)}
+                    if held is not None:
+                        ch.last = {f: Measurement(value=held[f][0], t_s=t, valid=held[f][1]) for f in fields}
+                    else:
+                        ch.last = {f: Measurement(value=x, t_s=t, valid=valid)
+                                   for f, x in zip(fields, values, strict=True)}  # fmt: skip
+            if ch.frozen is not None and t >= ch.frozen_until:
+                ch.frozen = None
             for f in fields:
                 out[f] = ch.last.get(f) or _never(t)
         return Sensors(step=step, t_s=t, **out)

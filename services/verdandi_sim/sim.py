@@ -18,10 +18,12 @@ from common.scenario import (
     CableSnag,
     CurrentChange,
     EventSpec,
+    FreezeSensor,
     LowBattery,
     NewObstacle,
     Scenario,
     SensorDropoutEvent,
+    SensorJump,
     SensorNanEvent,
     ThrusterFailure,
 )
@@ -164,6 +166,14 @@ class Simulator:
             kind = "dropout" if isinstance(spec, SensorDropoutEvent) else "nan"
             self.sensors.fault(spec.sensor, kind, t + spec.duration_s)
             msg = f"{spec.sensor} {'drops out' if kind == 'dropout' else 'sends NaN'} for {spec.duration_s:g} s"
+            self.ends.append((t + spec.duration_s, spec.event, f"{spec.sensor} back", {"sensor": spec.sensor}))
+        elif isinstance(spec, FreezeSensor):
+            self.sensors.fault(spec.sensor, "freeze", t + spec.duration_s)
+            msg = f"{spec.sensor} frozen for {spec.duration_s:g} s"
+            self.ends.append((t + spec.duration_s, spec.event, f"{spec.sensor} back", {"sensor": spec.sensor}))
+        elif isinstance(spec, SensorJump):
+            self.sensors.fault(spec.sensor, "jump", t + spec.duration_s, spec.offset)
+            msg = f"{spec.sensor} offset by {spec.offset:+g} for {spec.duration_s:g} s"
             self.ends.append((t + spec.duration_s, spec.event, f"{spec.sensor} back", {"sensor": spec.sensor}))
         elif isinstance(spec, ThrusterFailure):
             i = spec.thruster - 1

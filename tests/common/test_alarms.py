@@ -31,3 +31,54 @@ def test_several_alarms_at_once():
     assert len(latch.update({"a": "1", "b": "2"})) == 2
     assert latch.update({"a": "1.1", "b": "2.2"}) == []
     assert [(e.edge, e.code) for e in latch.update({"b": "2"})] == [(AlarmEdge.CLEARED, "a")]
+
+
+def _ev(kind: str, code: str, subject: str = "", t: float = 0.0):
+    from common.messages import Event
+
+    data = {"code": code, **({"subject": subject} if subject else {})}
+    return Event(source="njord", kind=kind, t_s=t, message=code, data=data)
+
+
+def test_events_are_held_while_the_router_link_is_down_and_active_alarms_re_raised_when_it_is_back():
+    from common.alarms import EventHold
+
+    hold = EventHold()
+    sent_before = _ev("alarm", "setpoint_timeout", t=1.0)
+    assert hold.offer(sent_before)  # link up: sent at once
+    assert hold.link(False) == []
+    during = [
+        _ev("alarm", "peer_lost", "frigg", 2.0),
+        _ev("mode", "", t=2.5),
+        _ev("alarm_cleared", "peer_lost", "frigg", 3.0),
+    ]
+    assert [hold.offer(e) for e in during] == [False, False, False]
+    out = hold.link(True)
+    # the held events in order, then the alarm still active from before the outage, marked re-raised
+    assert [(e.kind, e.data.get("code"), e.t_s) for e in out] == [
+        ("alarm", "peer_lost", 2.0), ("mode", "", 2.5), ("alarm_cleared", "peer_lost", 3.0),
+        ("alarm", "setpoint_timeout", 1.0),
+    ]  # fmt: skip
+    assert out[-1].data["republished"] is True and "republished" not in sent_before.data
+    assert hold.link(True) == []  # no change, nothing to send
+
+
+def test_the_hold_is_bounded_and_counts_what_it_drops():
+    from common.alarms import EventHold
+
+    hold = EventHold(limit=3)
+    hold.link(False)
+    for i in range(5):
+        hold.offer(_ev("note", "x", t=float(i)))
+    assert hold.dropped == 2 and len(hold.link(True)) == 3
+
+
+def test_a_re_raised_alarm_the_monitor_holds_open_is_not_a_second_fault():
+    from rov.faults import FaultLog
+
+    log = FaultLog()
+    log.add("alarm", "njord", 1.0, "m", {"code": "setpoint_timeout"}, 0.0)
+    log.add("alarm", "njord", 1.0, "m", {"code": "setpoint_timeout", "republished": True}, 0.5)
+    assert len(log.entries) == 1
+    log.add("alarm", "njord", 4.0, "m", {"code": "peer_lost", "subject": "x", "republished": True}, 0.6)
+    assert len(log.entries) == 2  # its first raise was lost: this one counts

@@ -24,3 +24,20 @@ def test_wait_newer_and_latest():
     assert ib.wait_newer("clock", 3, 0.01) == (4, 4)
     assert ib.wait_newer("clock", 4, 0.01) is None
     assert ib.get("clock", 0) is None  # only the last `keep` are kept
+
+
+def test_a_step_with_two_samples_of_one_topic_waits_for_both():
+    """Verdandi can publish a sonar and a camera detection in one step; its clock lists the topic twice, and
+    zenoh may deliver the clock between the two (ordering is per key): the step must wait for the second."""
+    from types import SimpleNamespace
+
+    ib = Inbox()
+    ib.put("clock", 7, SimpleNamespace(published=["sensors", "detection", "detection"]))
+    ib.put("detection", 7, ("sonar", 1.0))
+    companions = {"clock": ("detection",)}
+    assert ib.wait_step({"clock": 7}, companions, 0.05) == ["detection"]
+    ib.put("detection", 7, ("sonar", 1.0))  # a re-send of the same sample is not the second one
+    assert ib.wait_step({"clock": 7}, companions, 0.05) == ["detection"]
+    threading.Timer(0.05, ib.put, ("detection", 7, ("camera", 2.0))).start()
+    assert ib.wait_step({"clock": 7}, companions, 2.0) == []
+    assert ib.count("detection", 7) == 2

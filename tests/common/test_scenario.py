@@ -152,3 +152,17 @@ def test_global_method_is_one_of_the_planner_presets():
     assert parse_scenario(GOOD, "x").mission.global_method == "hps"
     with pytest.raises(ScenarioError, match=r"mission\.global_method: Input should be 'bfs', 'hps', 'ffs' or 'hffs'"):
         parse_scenario(GOOD.replace("operations: []", "operations: []\n  global_method: dfs"), "x")
+
+
+def test_process_faults_need_at_s_and_name_a_service():
+    import pytest
+
+    from common.scenario import ScenarioError, parse_event
+
+    assert parse_event({"event": "kill_service", "service": "njord", "at_s": 5}).service == "njord"
+    with pytest.raises(ScenarioError, match="kill_service needs at_s"):
+        parse_event({"event": "kill_service", "service": "njord"})
+    with pytest.raises(ScenarioError, match="needs at_s"):
+        parse_event({"event": "router_restart", "down_s": 2, "when": {"near": [0, 0, 0], "within_m": 1}})
+    with pytest.raises(ScenarioError, match="service"):
+        parse_event({"event": "hang_service", "service": "zeus", "duration_s": 1, "at_s": 1})

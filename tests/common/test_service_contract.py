@@ -57,7 +57,8 @@ def test_peers_wait_for_what_verdandi_and_each_other_announce():
     assert {i.name for i in Njord.all_inputs() if i.wait} == {"clock", "sensors", "ack/frigg"}
     assert {i.name for i in FriggService.all_inputs() if i.wait} == {"clock", "ack/njord", "ack/vslam"}
     assert {i.name: i.announced_by for i in FriggService.INPUTS if i.announced_by} == {
-        "nav": "ack/njord", "obstacle": "ack/vslam", "tether": "clock", "battery": "clock", "detection": "clock",
+        "nav": "ack/njord", "status": "ack/njord", "obstacle": "ack/vslam", "tether": "clock", "battery": "clock",
+        "detection": "clock",
     }  # fmt: skip
     assert {i.name for i in Verdandi.all_inputs() if i.wait} == {"ack/njord", "ack/frigg", "ack/vslam"}
 

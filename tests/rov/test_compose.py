@@ -148,6 +148,24 @@ def monitor_problems(svc: Any, verdandi: Any, repo: Path = REPO) -> list[str]:
     return problems
 
 
+def restart_problems(services: dict[str, Any]) -> list[str]:
+    """The router and the four services restart on failure with bounded retries (as `rov run` does); the
+    monitor never restarts (a new one would judge half a run)."""
+    problems = []
+    for name in (ROUTER, *SERVICE_MODULES):
+        svc = services.get(name)
+        if not isinstance(svc, dict):
+            continue
+        policy = str(svc.get("restart", "no"))
+        m = re.fullmatch(r"on-failure:(\d+)", policy)
+        if m is None or not 1 <= int(m[1]) <= 10:
+            problems.append(f"{name}: restart {policy!r}; expected on-failure with bounded retries (on-failure:N)")
+    mon = services.get(MONITOR)
+    if isinstance(mon, dict) and str(mon.get("restart", "no")) != "no":
+        problems.append(f"{MONITOR}: restart {mon.get('restart')!r}; the monitor must not restart")
+    return problems
+
+
 def compose_problems(compose: dict[str, Any], repo: Path = REPO) -> list[str]:
     """Everything wrong with a parsed docker-compose.yml; an empty list means it is right."""
     services = compose.get("services")
@@ -195,6 +213,9 @@ def compose_problems(compose: dict[str, Any], repo: Path = REPO) -> list[str]:
         if ns is not None:
             parsed[name] = ns
 
+    problems += restart_problems(services)
+    if "frigg" in parsed and getattr(parsed["frigg"], "state_dir", None) is None:
+        problems.append("frigg: no --state-dir: a restarted Frigg would start the mission over")
     problems += monitor_problems(services.get(MONITOR), parsed.get("verdandi"), repo)
     images = {svc.get("image") for n, svc in services.items() if n in SERVICE_MODULES and isinstance(svc, dict)}
     if len(images) > 1:
@@ -353,6 +374,17 @@ MUTATIONS = {
         ),
         "does not wait for the monitor",
     ),
+    "no restart policy": (lambda s: s["njord"].pop("restart"), "njord: restart 'no'"),
+    "unbounded restarts": (lambda s: s["vslam"].update(restart="on-failure"), "vslam: restart 'on-failure'"),
+    "always restart": (lambda s: s["verdandi"].update(restart="always"), "verdandi: restart 'always'"),
+    "router never restarts": (lambda s: s["router"].update(restart="no"), "router: restart 'no'"),
+    "monitor restarts": (lambda s: s["monitor"].update(restart="on-failure:3"), "the monitor must not restart"),
+    "frigg without state dir": (
+        lambda s: s["frigg"].update(
+            command=[a for a in command_list(s["frigg"]["command"]) if a not in ("--state-dir", "/tmp/frigg-state")]
+        ),
+        "frigg: no --state-dir",
+    ),
     "router latest": (lambda s: s["router"].update(image="eclipse/zenoh:latest"), "not pinned"),
     "router untagged": (lambda s: s["router"].update(image="eclipse/zenoh"), "not pinned"),
     "router other minor": (lambda s: s["router"].update(image="eclipse/zenoh:0.11.0"), "does not match"),
@@ -435,6 +467,8 @@ def test_compose_commands_complete_transit_demo(tmp_path: Path) -> None:
     try:
         for name in ("verdandi", "njord", "frigg", "vslam"):
             argv = [endpoint if a == ROUTER_ENDPOINT else a for a in command_list(services[name]["command"])]
+            if "--state-dir" in argv:  # the container's own directory; here, this test's
+                argv[argv.index("--state-dir") + 1] = str(tmp_path / "frigg-state")
             spawn(name, [sys.executable, *argv[1:]])
         margv = [endpoint if a == ROUTER_ENDPOINT else a for a in command_list(services[MONITOR]["command"])]
         margv[margv.index("--out") + 1] = str(tmp_path / "monitor-out")

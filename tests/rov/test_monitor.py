@@ -71,3 +71,19 @@ def test_report_lists_the_goal_changes():
     text = render(m.summary(1.0, 0.1), _Log(), [])  # type: ignore[arg-type]
     assert "## Goal changes" in text and "t = 30.0 s by operator: end N 1.0 E 2.0 D 3.0" in text
     assert "final goal N 1.0 E 2.0 D 3.0 (after 1 goal change)" in text
+
+
+def test_an_action_a_restarted_frigg_resumes_is_one_action_not_two():
+    m = MissionMonitor(load_scenario(TRANSIT_DEMO))
+
+    def ev(t: float, kind: str, **data: object) -> None:
+        m.feed(Event(source="frigg", kind=kind, t_s=t, data={"action": "Mapping", "layer": "local", **data}), 0.0)
+
+    ev(10.0, "action_started")
+    ev(25.0, "action_started", resumed=True)  # Frigg was killed and came back from its journal
+    ev(40.0, "action_finished")
+    ev(50.0, "action_started", resumed=True)  # nothing open to resume: a new entry
+    assert [(a["name"], a["start_s"], a["end_s"], a.get("resumed_s")) for a in m.actions] == [
+        ("Mapping", 10.0, 40.0, [25.0]),
+        ("Mapping", 50.0, None, None),
+    ]

@@ -26,7 +26,7 @@ class CableTension(Behaviour):
     100 s earlier); then hold there and hand over to manual control, for good."""
 
     name = "cable_tension"
-    priority = 3
+    priority = 4
     action = "CableTension"
 
     def __init__(self, params: ReactiveParams | None = None) -> None:

@@ -54,6 +54,10 @@ class ReactiveParams:
     heading_freeze_m: float = 2.0  # closer than this to a waypoint its bearing is noise: keep heading
     crumb_timeout_factor: float = 3.0  # a breadcrumb not reached in factor * distance / speed + slack
     crumb_timeout_slack_s: float = 30.0  # ... is skipped, so backtracking always ends in manual control
+    # The obstacle feed's newest report older than this (vehicle time, scenario.faults.feed_timeout_s): the
+    # water ahead is unseen, so the vehicle keeps station (or, with feed_loss_speed, goes on that slowly).
+    feed_timeout_s: float = 1.0
+    feed_loss_speed: float | None = None
 
     def __post_init__(self) -> None:
         for name in (
@@ -75,6 +79,7 @@ class ReactiveParams:
             "heading_freeze_m",
             "crumb_timeout_factor",
             "crumb_timeout_slack_s",
+            "feed_timeout_s",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
@@ -83,6 +88,9 @@ class ReactiveParams:
             raise ValueError(f"ReactiveParams.breadcrumbs must be an integer >= 1, got {self.breadcrumbs!r}")
         if isinstance(self.max_legs, bool) or not isinstance(self.max_legs, int) or self.max_legs < 1:
             raise ValueError(f"ReactiveParams.max_legs must be an integer >= 1, got {self.max_legs!r}")
+        v = self.feed_loss_speed
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0):
+            raise ValueError(f"ReactiveParams.feed_loss_speed must be None or a positive finite speed, got {v!r}")
         a = self.aim_margin_m
         if isinstance(a, bool) or not isinstance(a, int | float) or not math.isfinite(a) or a < 0:
             raise ValueError(f"ReactiveParams.aim_margin_m must be a finite number >= 0, got {a!r}")
@@ -112,6 +120,8 @@ class ReactiveInputs:
     deliberative: Command | None  # what the deliberative layer wants now (its target waypoint)
     leg_start: Vec3 | None  # where the current deliberative leg began (for drift, eqs. 5.4-5.6)
     uses_path_planning: bool  # the active action is Sampling/Charging: it replans its path instead
+    feed_age_s: float = 0.0  # vehicle seconds since the obstacle feed's newest report (0 in lockstep)
+    feed_peer_lost: bool = False  # the feed's process is known lost (its liveliness token vanished)
 
 
 @dataclass(frozen=True)
@@ -175,6 +185,17 @@ class Behaviour(ABC):
     def handed_over(self) -> bool:
         """The behaviour has handed the vehicle over to manual control (terminal)."""
         return False
+
+    @property
+    def alarm(self) -> tuple[str, str] | None:
+        """The alarm the behaviour's state amounts to now, as (latch key, message); None: none. The layer
+        collects them and Frigg publishes only the edges (common.alarms.AlarmLatch)."""
+        return None
+
+    @property
+    def alarm_action(self) -> str:
+        """What the behaviour does about its alarm, for the alarm's record."""
+        return ""
 
     def active(self) -> bool:
         """It reacted this step (its reaction may still have been suppressed)."""

@@ -4,6 +4,7 @@ priority over the deliberative one. Pure Python over plain data: no zenoh, no cl
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -11,6 +12,7 @@ from services.frigg_autonomy.commands import Command
 from services.frigg_autonomy.reactive.cable_tension import CableTension
 from services.frigg_autonomy.reactive.contract import Behaviour, Reaction, ReactiveEvent, ReactiveInputs, ReactiveParams
 from services.frigg_autonomy.reactive.drift import DriftOfPosition
+from services.frigg_autonomy.reactive.feed_loss import FeedLoss
 from services.frigg_autonomy.reactive.geometry import all_finite
 from services.frigg_autonomy.reactive.obstacle_avoidance import ObstacleAvoidance
 
@@ -19,6 +21,7 @@ from services.frigg_autonomy.reactive.obstacle_avoidance import ObstacleAvoidanc
 #: Every behaviour by name, in no particular order (the layer orders them by priority).
 BEHAVIOURS: dict[str, type[Behaviour]] = {
     CableTension.name: CableTension,
+    FeedLoss.name: FeedLoss,
     ObstacleAvoidance.name: ObstacleAvoidance,
     DriftOfPosition.name: DriftOfPosition,
 }
@@ -53,15 +56,7 @@ def _sanitise(x: ReactiveInputs, events: list[ReactiveEvent]) -> ReactiveInputs:
         events.append(ReactiveEvent("input_rejected", "reactive_layer", x.t, f"{name} is not finite: ignored"))
     if not changes:
         return x
-    return ReactiveInputs(
-        t=x.t,
-        nav=changes.get("nav", x.nav),  # type: ignore[arg-type]
-        obstacle=x.obstacle,
-        tension_alarm=bool(x.tension_alarm),
-        deliberative=changes.get("deliberative", x.deliberative),  # type: ignore[arg-type]
-        leg_start=changes.get("leg_start", x.leg_start),  # type: ignore[arg-type]
-        uses_path_planning=x.uses_path_planning,
-    )
+    return dataclasses.replace(x, tension_alarm=bool(x.tension_alarm), **changes)  # type: ignore[arg-type]
 
 
 class ReactiveLayer:
@@ -81,6 +76,15 @@ class ReactiveLayer:
         self.behaviours: list[Behaviour] = sorted(bs, key=lambda b: -b.priority)
         self._suppressed: set[str] = set()
         self.winner: str | None = None  # who spoke last step
+
+    def alarms(self) -> dict[str, tuple[str, str]]:
+        """The alarms the behaviours' states amount to now: latch key -> (message, what is done about it)."""
+        out: dict[str, tuple[str, str]] = {}
+        for b in self.behaviours:
+            a = b.alarm
+            if a is not None:
+                out[a[0]] = (a[1], b.alarm_action)
+        return out
 
     @property
     def manual_control(self) -> bool:

@@ -222,6 +222,7 @@ def test_the_behaviour_base_class_declares_what_the_layer_and_supervision_read()
     assert not ReactiveLayer([q]).manual_control
     assert {n: c.action for n, c in BEHAVIOURS.items()} == {
         "cable_tension": "CableTension",
+        "feed_loss": "",  # station keeping, not one of the thesis's executed actions
         "obstacle_avoidance": "ObstacleAvoidance",
         "drift_of_position": "",
     }

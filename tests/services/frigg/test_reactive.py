@@ -437,6 +437,7 @@ STIMULI = {
     "cable_tension": inputs(0, (0, 0, 10), alarm=True),
     "obstacle_avoidance": inputs(0, (0, 0, 10), obstacle=(5, 0, 10, 2), target=(20, 0, 10)),
     "drift_of_position": inputs(0, (5, 3, 10), target=(20, 0, 10), leg_start=(0, 0, 10)),
+    "feed_loss": dataclasses.replace(inputs(0, (0, 0, 10), target=(20, 0, 10)), feed_age_s=1.5),
 }
 
 
@@ -451,7 +452,8 @@ def test_every_registered_behaviour_is_built_by_name_and_reacts():
         assert r is not None and (r.command is None or r.command.behaviour == name)
         assert r.command is not None or r.trigger is not None
     prio = sorted(BEHAVIOURS, key=lambda n: -BEHAVIOURS[n](ReactiveParams()).priority)
-    assert prio == ["cable_tension", "obstacle_avoidance", "drift_of_position"]  # thesis 5.3
+    # thesis 5.3, with feed loss (issue 13) under the backtrack and over the avoidance that cannot see
+    assert prio == ["cable_tension", "feed_loss", "obstacle_avoidance", "drift_of_position"]
 
 
 def test_bad_parameters_and_inputs_are_named():

@@ -13,6 +13,7 @@ from services.njord_control.allocation import ALLOCATORS, WeightedPinvAllocator,
 from services.njord_control.control import Controller, parse_mode_request
 from services.njord_control.guidance import ReferenceModel, Target
 from services.njord_control.observer import OBSERVERS, EkfObserver, ObserverNoise
+from services.njord_control.sensor_health import SENSORS
 from services.verdandi_sim.dynamics import thrust_of
 
 V = load_vehicle("minerva")
@@ -145,6 +146,10 @@ def test_turn_first_holds_position_until_the_heading_is_on_course():
 # ------------------------------------------------------------------ observer
 
 
+#: The synthetic sensors below are noiseless (exact constants): so configured, or they would read as frozen.
+QUIET = ObserverNoise(configured=tuple((s, 0.0) for s in SENSORS))
+
+
 def _sensors(k, n=0.0, e=0.0, d=10.0, psi=0.0, bad: str | None = None, dt=0.1) -> Sensors:
     vals = dict(depth=d, altitude=30.0, heading=psi, yaw_rate=0.0, north=n, east=e, surge=0.0, sway=0.0)
     ms = {f: Measurement(value=math.nan if f == bad else v, t_s=k * dt) for f, v in vals.items()}
@@ -152,7 +157,7 @@ def _sensors(k, n=0.0, e=0.0, d=10.0, psi=0.0, bad: str | None = None, dt=0.1) -
 
 
 def test_observer_rejects_nan_and_out_of_range_per_sensor_and_dead_reckons():
-    ob = EkfObserver(V, V.net_buoyancy_n, ObserverNoise())
+    ob = EkfObserver(V, V.net_buoyancy_n, QUIET)
     nav = None
     for k in range(60):
         bad = "north" if 20 <= k < 30 else None
@@ -166,7 +171,7 @@ def test_observer_rejects_nan_and_out_of_range_per_sensor_and_dead_reckons():
 
 
 def test_observer_gates_an_outlier_and_counts_it():
-    ob = EkfObserver(V, V.net_buoyancy_n, ObserverNoise())
+    ob = EkfObserver(V, V.net_buoyancy_n, QUIET)
     for k in range(50):
         nav = ob.update(_sensors(k, d=10.0 if k != 30 else 25.0), 0.1)
     assert nav is not None and nav.depth == pytest.approx(10.0, abs=0.02)
@@ -174,7 +179,7 @@ def test_observer_gates_an_outlier_and_counts_it():
 
 
 def test_observer_waits_for_a_fix_and_a_flagged_sample_is_not_a_rejection():
-    ob = EkfObserver(V, V.net_buoyancy_n, ObserverNoise())
+    ob = EkfObserver(V, V.net_buoyancy_n, QUIET)
     assert ob.update(_sensors(0, bad="heading"), 0.1) is None
     s = _sensors(1).model_copy(update={"surge": Measurement(value=math.nan, t_s=0.1, valid=False)})
     assert ob.update(s, 0.1) is not None
@@ -189,7 +194,7 @@ def _sp(k: int, n: float, e: float) -> Setpoint:
 
 
 def test_autonomy_watchdog_keeps_station_with_an_alarm_and_resumes():
-    ctl = Controller(V, V.net_buoyancy_n, 0.1)
+    ctl = Controller(V, V.net_buoyancy_n, 0.1, noise=QUIET)
     outs = []
     for k in range(60):
         sp = _sp(k, 10.0, 0.0) if k < 10 or k >= 40 else None
@@ -200,7 +205,7 @@ def test_autonomy_watchdog_keeps_station_with_an_alarm_and_resumes():
 
 
 def test_mode_switches_are_validated_queued_and_applied():
-    ctl = Controller(V, V.net_buoyancy_n, 0.1)
+    ctl = Controller(V, V.net_buoyancy_n, 0.1, noise=QUIET)
     ctl.step(_sensors(0), None)
     bad = ctl.request_mode(NjordModeRequest(mode="waypoint"))
     assert not bad.ok and "waypoints" in bad.message and ctl.mode == "autonomy"
@@ -221,7 +226,7 @@ def test_mode_switches_are_validated_queued_and_applied():
 
 
 def test_station_keeping_holds_the_pose_at_the_switch():
-    ctl = Controller(V, V.net_buoyancy_n, 0.1)
+    ctl = Controller(V, V.net_buoyancy_n, 0.1, noise=QUIET)
     ctl.step(_sensors(0, n=3.0, e=4.0), None)
     ctl.request_mode(NjordModeRequest(mode="station_keeping"))
     out = ctl.step(_sensors(1, n=3.0, e=4.0), _sp(0, 50.0, 50.0))

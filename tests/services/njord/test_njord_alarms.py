@@ -7,7 +7,6 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
-from collections import Counter
 
 import pytest
 import zenoh
@@ -23,12 +22,16 @@ pytestmark = pytest.mark.integration
 SETPOINTS_FROM_S, SETPOINTS_UNTIL_S, RUN_UNTIL_S = 10.0, 20.0, 32.0
 
 
+def _code(m: NjordStatus) -> tuple[float, str]:
+    return m.t_s, m.alarm_code
+
+
 def test_setpoint_watchdog_alarm_is_an_event_only_when_raised_and_cleared(router_endpoint, tmp_path):
     sc = load_scenario(TRANSIT_DEMO)
     start = sc.vehicle.start
     session = zenoh.open(make_config("client", [router_endpoint]))
     events: list[Event] = []
-    status_codes: Counter[str] = Counter()
+    statuses: list[tuple[float, str]] = []
     done = threading.Event()
     pub_sp = session.declare_publisher("rov/minerva/frigg/setpoint", congestion_control=zenoh.CongestionControl.BLOCK)
 
@@ -48,7 +51,7 @@ def test_setpoint_watchdog_alarm_is_an_event_only_when_raised_and_cleared(router
         ),
         session.declare_subscriber(
             "rov/minerva/njord/status",
-            lambda s: status_codes.update([decode(s.payload.to_bytes(), NjordStatus).alarm_code]),
+            lambda s: statuses.append(_code(decode(s.payload.to_bytes(), NjordStatus))),
         ),
     ]
     # stand in for Frigg's and the feed's presence, so Verdandi starts ticking
@@ -84,5 +87,10 @@ def test_setpoint_watchdog_alarm_is_an_event_only_when_raised_and_cleared(router
         ("alarm_cleared", "setpoint_timeout"),
         ("alarm", "setpoint_timeout"),
     ], [(e.t_s, e.kind, e.message) for e in events]
-    # ... while the status topic carried the alarm on every step it lasted (about 9 s + 11 s at 10 Hz)
-    assert status_codes["setpoint_timeout"] > 150
+    # ... while the status topic carried the alarm on every step it lasted (about 9 s + 11 s at 10 Hz; at 20x
+    # real time on a busy machine Njord may skip steps, so: every status in the windows, and many of them)
+    edges = [e.t_s for e in events if e.kind in ("alarm", "alarm_cleared")]
+    windows = [(edges[0], edges[1]), (edges[2], RUN_UNTIL_S)]
+    inside = [c for t, c in statuses if any(a <= t < b for a, b in windows)]
+    outside = [c for t, c in statuses if edges[1] <= t < edges[2]]
+    assert len(inside) > 60 and set(inside) == {"setpoint_timeout"} and set(outside) == {""}

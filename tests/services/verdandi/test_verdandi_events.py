@@ -75,6 +75,71 @@ def test_sensor_nan_sends_nan_marked_valid():
     assert all(o.sensors.depth.valid for o in outs)
 
 
+def test_freeze_sensor_repeats_the_values_bit_for_bit_with_fresh_stamps():
+    sim = sim_with([{"at_s": 2.0, "event": "freeze_sensor", "sensor": "dvl", "duration_s": 3.0}])
+    outs = run(sim, 8.0, (0.0, 0.0, 0.0, 800.0, 800.0))  # accelerating: a live DVL would change every sample
+    at = {round(o.sensors.t_s, 1): o.sensors for o in outs}
+    held = (at[1.9].surge.value, at[1.9].sway.value)
+    frozen = [o.sensors for o in outs if 2.0 <= o.sensors.t_s < 5.0 - 1e-9]
+    assert len(frozen) == 30 and all((m.surge.value, m.sway.value) == held for m in frozen)
+    stamps = sorted({m.surge.t_s for m in frozen})  # new samples at the DVL's 5 Hz, as a hung driver sends
+    assert stamps == pytest.approx([2.0 + 0.2 * i for i in range(15)])
+    assert all(m.surge.valid for m in frozen)
+    plain = {round(o.sensors.t_s, 1): o.sensors for o in run(sim_with([]), 8.0, (0.0, 0.0, 0.0, 800.0, 800.0))}
+    assert plain[1.9].surge.value == held[0] and all(plain[t].surge.value != held[0] for t in (2.0, 3.0, 4.8))
+    assert all(at[t].surge == plain[t].surge for t in at if t >= 5.0)  # live again, its noise stream unshifted
+    assert all(at[t].depth == plain[t].depth and at[t].north == plain[t].north for t in at)  # others untouched
+    log = logged(sim)
+    assert [(a.kind, a.t_s, a.data["event"], a.data["sensor"]) for a in log] == [
+        ("event_applied", 2.0, "freeze_sensor", "dvl"),
+        ("event_ended", 5.0, "freeze_sensor", "dvl"),
+    ]
+    assert log[0].data["duration_s"] == 3.0 and log[0].data["origin"] == "scenario"
+
+
+def test_freeze_holds_a_slow_sensor_at_its_last_sample():
+    sim = sim_with([{"at_s": 2.5, "event": "freeze_sensor", "sensor": "usbl", "duration_s": 3.0}])
+    outs = run(sim, 8.0, (0.0, 0.0, 0.0, 800.0, 800.0))
+    by_stamp = {o.sensors.north.t_s: (o.sensors.north.value, o.sensors.east.value) for o in outs}
+    assert sorted(by_stamp) == [float(t) for t in range(8)]  # still 1 Hz, newly stamped
+    assert by_stamp[3.0] == by_stamp[4.0] == by_stamp[5.0] == by_stamp[2.0]  # the sample it had at 2.5 s
+    assert by_stamp[6.0] != by_stamp[2.0]
+
+
+def test_sensor_jump_offsets_the_readings_for_its_duration():
+    events = [{"at_s": 2.0, "event": "sensor_jump", "sensor": s, "offset": off, "duration_s": 2.0}
+              for s, off in (("usbl", 5.0), ("depth", -1.5), ("compass", 0.5), ("dvl", 0.2), ("gyro", 0.1),
+                             ("altitude", 3.0))]  # fmt: skip
+    plain, jumped = sim_with([]), sim_with(events)
+    a, b = run(plain, 6.0), run(jumped, 6.0)  # same seed, same noise: the difference is the offset alone
+    for x, y in zip(a, b, strict=True):
+        d = {f: getattr(y.sensors, f).value - getattr(x.sensors, f).value
+             for f in ("north", "east", "depth", "heading", "surge", "sway", "yaw_rate", "altitude")}  # fmt: skip
+        if 2.0 <= x.sensors.north.t_s < 4.0 - 1e-9:  # usbl samples (1 Hz) taken during the jump
+            assert d["north"] == pytest.approx(5.0) and d["east"] == pytest.approx(5.0)
+        else:
+            assert d["north"] == d["east"] == 0.0
+        if 2.0 <= x.sensors.t_s < 4.0 - 1e-9:
+            assert d["depth"] == pytest.approx(-1.5) and d["altitude"] == pytest.approx(3.0)
+            assert d["heading"] == pytest.approx(0.5) and d["yaw_rate"] == pytest.approx(0.1)
+            assert d["surge"] == pytest.approx(0.2) and d["sway"] == pytest.approx(0.2)
+        elif x.sensors.t_s >= 4.0:
+            assert d["depth"] == d["heading"] == d["surge"] == d["yaw_rate"] == d["altitude"] == 0.0
+    assert b[-1].truth == a[-1].truth  # the vehicle itself never moved differently
+    log = logged(jumped)
+    assert [(a.kind, a.t_s) for a in log] == [("event_applied", 2.0)] * 6 + [("event_ended", 4.0)] * 6
+    assert {a.data["sensor"] for a in log if a.kind == "event_ended"} == {e["sensor"] for e in events}
+    assert log[0].data["offset"] == 5.0 and log[0].message == "usbl offset by +5 for 2 s"
+
+
+def test_compass_jump_wraps_the_heading():
+    start = {**START, "heading": 170.0}
+    sim = sim_with([{"at_s": 0.0, "event": "sensor_jump", "sensor": "compass", "offset": math.radians(20.0),
+                     "duration_s": 1.0}], vehicle={**BASE["vehicle"], "start": start})  # fmt: skip
+    h = sim.outputs().sensors.heading.value
+    assert -math.pi <= h < -math.radians(160.0)  # 190 degrees, wrapped
+
+
 def test_thruster_failure_kills_that_thrust_only():
     fwd = (0.0, 0.0, 0.0, 800.0, 800.0)
     sim = sim_with([{"at_s": 2.0, "event": "thruster_failure", "thruster": 4, "duration_s": 2.0}])
@@ -192,3 +257,8 @@ def test_scenario_events_validate_and_errors_name_the_event():
             parse_scenario(with_events(text), "x.yaml")
         assert msg in str(e.value), str(e.value)
         assert "x.yaml:" in str(e.value)
+
+
+def test_a_process_fault_cannot_be_injected_into_verdandi():
+    spec, reply = parse_injection(json.dumps({"event": "kill_service", "service": "njord", "at_s": 1}).encode())
+    assert spec is None and not reply.accepted and "rov run" in reply.error
