@@ -56,15 +56,6 @@ class Scheduled:
         return float(self.spec.at_s or 0.0)
 
 
-def process_event_problems(events: Sequence[EventSpec]) -> list[str]:
-    """Process events `rov run` cannot schedule: it sees only the sim time, so each needs ``at_s``."""
-    return [
-        f"events[{i}] ({e.event}): a process event needs at_s (rov run triggers it on the sim time only)"
-        for i, e in enumerate(events)
-        if e.event in PROCESS_EVENTS and e.at_s is None
-    ]
-
-
 @dataclass
 class FaultPlan:
     """The scenario's process events in ``at_s`` order; :meth:`due` hands each out once."""

@@ -42,7 +42,7 @@ from common.expect import describe, evaluate
 from common.messages import SERVICES, Clock, Message, key, model_for_key
 from common.scenario import Scenario, ScenarioError, load_scenario
 from common.session import ALIVE, make_config
-from rov.faults import FaultPlan, RestartPolicy, process_event_problems
+from rov.faults import FaultPlan, RestartPolicy
 from rov.monitor import MissionMonitor
 from rov.recorder import Recorder, compare_counts, describe_os_error
 from rov.supervisor import ROUTER, Proc, Supervisor, spawn, stop_procs  # noqa: F401 - Proc: re-exported
@@ -409,10 +409,6 @@ def run_mission(
         return 2, None
     if realtime is not None and not (math.isfinite(realtime) and realtime > 0):
         print(f"error: --realtime must be a finite factor > 0, got {realtime}", file=sys.stderr)
-        return 2, None
-    bad_events = process_event_problems(scenario.events)
-    if bad_events:
-        print(f"error: {scenario_path}: {'; '.join(bad_events)}", file=sys.stderr)
         return 2, None
     if connect is not None and any(e.event == "router_restart" for e in scenario.events):
         say("rov run: warning: router_restart events are skipped: the router is not ours (--connect)")

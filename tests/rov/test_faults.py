@@ -4,6 +4,8 @@ the new expectations and the recording check of restarted services."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from common.alarms import AlarmChange, AlarmEdge, alarm_data
@@ -18,7 +20,6 @@ from rov.faults import (
     alarms_clear_at,
     excursion,
     first_fault,
-    process_event_problems,
 )
 from rov.monitor import MissionMonitor
 from rov.recorder import compare_counts
@@ -51,13 +52,16 @@ def test_fault_plan_hands_out_process_events_once_in_time_order():
     assert plan.due(1e6) == []
 
 
-def test_a_process_event_without_at_s_is_refused():
-    events = [
-        parse_event({"event": "kill_service", "service": "njord"}),
-        parse_event({"at_s": 1, "event": "router_restart", "down_s": 1}),
-    ]
-    problems = process_event_problems(events)
-    assert len(problems) == 1 and "events[0] (kill_service)" in problems[0] and "at_s" in problems[0]
+def test_a_scenario_with_a_process_event_without_at_s_is_refused_at_load(tmp_path):
+    """`rov run` sees only the sim time: the scenario itself refuses a process event without at_s."""
+    import yaml
+
+    data = yaml.safe_load(Path(TRANSIT_DEMO).read_text())
+    data["events"] = [{"event": "kill_service", "service": "njord"}]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ScenarioError, match=r"events\.0.*kill_service needs at_s"):
+        load_scenario(str(bad))
 
 
 # ---------------------------------------------------------------- the fault list
