@@ -82,7 +82,8 @@ def test_all_pass_on_a_matching_summary():
         }
     )
     res = evaluate(exp, SUMMARY)
-    assert [r["name"] for r in res] == list(Expectations.model_fields)
+    given = exp.model_dump(exclude_none=True)
+    assert [r["name"] for r in res] == [f for f in Expectations.model_fields if f in given]  # in the model's order
     assert all(r["passed"] for r in res), res
     assert res[5] == {"name": "min_clearance_m", "expected": {"gt": 0.5}, "actual": 1.2, "passed": True}
     assert describe(res[6]) == "PASS  final_position_error_m: expected le 1, got 0.4"
