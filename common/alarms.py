@@ -42,6 +42,15 @@ class AlarmLatch:
         """One alarm slot: ``code`` '' means none is active."""
         return self.update({code: message} if code else {})
 
+    def toggle(self, code: str, message: str) -> list[AlarmChange]:
+        """One alarm among several: raise ``code`` (``message``) or clear it (''), the others unchanged."""
+        now = dict(self.active)
+        if message:
+            now[code] = message
+        else:
+            now.pop(code, None)
+        return self.update(now)
+
 
 class Fault(StrEnum):
     """The faults the stack detects (issue 13), one stable code each. A fault is an alarm: raised once,

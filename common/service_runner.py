@@ -204,7 +204,7 @@ class Watcher:
         self.lock = threading.RLock()
         self.peers = PeerWatch(watched_services(type(svc)))
         self.identity: dict[str, set[str]] = defaultdict(set)
-        self.active: dict[str, str] = {}  # alarm key -> message, for raise/clear once
+        self.alarms = AlarmLatch()  # peer_lost/<service>, sensors_lost: raised and cleared once
         self.stray: Counter[str] = Counter()
         self.armed = True  # False after the run's final tick
         #: lockstep peers' token events so far (Verdandi re-sends the step in flight on a change)
@@ -444,12 +444,7 @@ class Watcher:
     def _alarm(self, code: str, now_msg: str, text: str, after: float | None = None, action: str = "") -> None:
         """Raise (``now_msg``) or clear ("") the alarm ``code`` once; publish its edge as an event."""
         with self.lock:
-            was = dict(self.active)
-            if now_msg:
-                self.active[code] = now_msg
-            else:
-                self.active.pop(code, None)
-            changes = AlarmLatch(was).update(dict(self.active))
+            changes = self.alarms.toggle(code, now_msg)
         t, k = self.sim_time()
         for ch in changes:
             self.node.log.warning("%s: %s", ch.edge.value, text)

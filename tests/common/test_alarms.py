@@ -82,3 +82,16 @@ def test_a_re_raised_alarm_the_monitor_holds_open_is_not_a_second_fault():
     assert len(log.entries) == 1
     log.add("alarm", "njord", 4.0, "m", {"code": "peer_lost", "subject": "x", "republished": True}, 0.6)
     assert len(log.entries) == 2  # its first raise was lost: this one counts
+
+
+def test_toggle_raises_and_clears_one_alarm_and_leaves_the_others():
+    latch = AlarmLatch()
+
+    def edges(code: str, message: str) -> list[tuple[AlarmEdge, str]]:
+        return [(e.edge, e.code) for e in latch.toggle(code, message)]
+
+    assert edges("peer_lost/njord", "gone") == [(AlarmEdge.RAISED, "peer_lost/njord")]
+    assert edges("sensors_lost", "no ticks") == [(AlarmEdge.RAISED, "sensors_lost")]
+    assert edges("peer_lost/njord", "still gone") == []
+    assert edges("peer_lost/njord", "") == [(AlarmEdge.CLEARED, "peer_lost/njord")]
+    assert list(latch.active) == ["sensors_lost"] and latch.toggle("peer_lost/njord", "") == []
