@@ -288,13 +288,14 @@ class Watcher:
         return True
 
     def _implausible(self, msg: Message, owner: str, source: str | None) -> str:
-        with self.lock:
-            ids = set(self.identity.get(owner, ()))
+        with self.lock:  # per sample: no copies
+            ids = self.identity.get(owner)
+            foreign = bool(ids) and source not in ids  # type: ignore[operator]
             if isinstance(self.svc, ClockOwner):
                 newest, ahead = self.svc.step_index, DATA_AHEAD_OF_OWN_CLOCK
             else:
                 newest, ahead = self.gate.last, DATA_AHEAD
-        if ids and source not in ids:
+        if foreign:
             return f"publisher {source or '(no identity)'} is not {owner}'s session"
         if isinstance(msg, Ack) and msg.service != owner:
             return f"an ack of {msg.service!r} on {owner}'s key"
