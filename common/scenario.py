@@ -15,6 +15,7 @@ import math
 import os
 import re
 from collections.abc import Callable, Iterator
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -223,12 +224,22 @@ class Limits(_Strict):
     sim_time_s: float = Field(1200.0, gt=0.0)
 
 
+class CommandLoss(StrEnum):
+    """What the vehicle does once its ESC watchdog trips: brake to rest first, or stop the rotors at once."""
+
+    BRAKE = "brake"
+    ZERO = "zero"
+
+
 class FaultSpec(_Strict):
     """Fault detection and reaction times (issue 13). Vehicle-time timeouts are in sim seconds (the
     same in lockstep and real time); the lockstep grace and heartbeat in wall seconds."""
 
     esc_timeout_s: float = Field(0.5, gt=0.0, description="Verdandi's ESC watchdog: zero rpm after this long "
                                  "without a fresh thruster command (vehicle time)")  # fmt: skip
+    command_loss: CommandLoss = Field(CommandLoss.BRAKE, description="once the ESC watchdog trips: `brake` (the "
+                                      "vehicle's own failsafe brakes it to rest against its DVL velocity, then "
+                                      "zero rpm) or `zero` (zero rpm at once: it coasts)")  # fmt: skip
     setpoint_timeout_s: float = Field(1.0, gt=0.0, description="Njord keeps station after this long without a setpoint")
     feed_timeout_s: float = Field(1.0, gt=0.0, description="Frigg keeps station after this long without the "
                                   "obstacle feed (vehicle time)")  # fmt: skip

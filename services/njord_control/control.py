@@ -16,11 +16,11 @@ import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from common.allocation import make_allocator
 from common.codec import DecodeError, decode_json
 from common.mathutil import bearing, body_to_ned, ned_to_body
 from common.messages import ManualCommand, NjordMode, NjordModeReply, NjordModeRequest, Sensors, Setpoint
 from common.vehicle import VehicleParams
-from services.njord_control.allocation import make_allocator
 from services.njord_control.guidance import HOLD_SPEED, Reference, ReferenceModel, Target
 from services.njord_control.observer import NavState, ObserverNoise, make_observer
 from services.njord_control.pid import NonlinearPID

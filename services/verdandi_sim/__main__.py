@@ -3,8 +3,9 @@
 Lockstep (default): after publishing step k it waits until Njord, Frigg and the obstacle feed have
 acknowledged step k, then integrates to k+1 under Njord's step-k thruster command. Real time
 (``--realtime F``): ticks at F times wall-clock rate and never waits; a late command leaves the last
-one in force, but only for ``faults.esc_timeout_s`` of vehicle time: then the ESC watchdog (esc.py) runs
-the thrusters at zero rpm, as a real ESC does when its command stream stops. The physics is sim.py; this
+one in force, but only for ``faults.esc_timeout_s`` of vehicle time: then the ESC watchdog (esc.py) trips
+and the vehicle's own failsafe (failsafe.py, ``faults.command_loss``) brakes it to rest and stops the
+rotors, as a vehicle does when its command stream stops. The physics is sim.py; this
 declares what the service consumes, produces and serves, and common.service_runner runs it (the variant
 that owns the clock).
 """
@@ -18,6 +19,7 @@ import time
 from common.alarms import AlarmEdge, AlarmLatch, Fault, alarm_data, alarm_key
 from common.codec import DecodeError, parse_json
 from common.events import TIME_TOLERANCE_S
+from common.mathutil import ned_to_body
 from common.messages import (
     FRIGG,
     INJECT_KEY,
@@ -34,13 +36,14 @@ from common.messages import (
     TetherTension,
     ThrusterCommand,
 )
-from common.scenario import PROCESS_EVENTS, Scenario, ScenarioError, parse_event
+from common.scenario import PROCESS_EVENTS, CommandLoss, Scenario, ScenarioError, parse_event
 from common.service import ClockOwner, Context, Input, Outbox, Output, Query, StepInputs
 from common.service_runner import parser as service_parser
 from common.service_runner import run
 from common.session import SCENARIO_KEY
 from common.vehicle import load_vehicle
 from services.verdandi_sim.esc import EscWatchdog
+from services.verdandi_sim.failsafe import BrakeFailsafe
 from services.verdandi_sim.sim import Simulator
 
 
@@ -88,6 +91,8 @@ class Verdandi(ClockOwner):
         self.sim = Simulator(scenario, load_vehicle(scenario.vehicle.model))  # the scenario validated that it loads
         self.rpm = (0.0,) * self.sim.params.n_thrusters
         self.esc = EscWatchdog(scenario.faults.esc_timeout_s, self.sim.dt)
+        brakes = scenario.faults.command_loss is CommandLoss.BRAKE
+        self.brake = BrakeFailsafe.for_vehicle(self.sim.vehicle) if brakes else None
         self.alarms = AlarmLatch()
         self.wall_clock = time.monotonic  # the ESC watchdog's second opinion in real time (tests replace it)
 
@@ -170,19 +175,33 @@ class Verdandi(ClockOwner):
         verdict = self.esc.update(k, cmd.step if cmd is not None and expanded is not None else None, wall_s)
         if verdict.apply and expanded is not None:
             self.rpm = expanded
+            if self.brake is not None:
+                self.brake.reset()
         elif verdict.tripped:
-            self.rpm = (0.0,) * self.sim.params.n_thrusters
+            self.rpm = self._failsafe_rpm(t)
+        action = "thrusters at zero rpm" if self.brake is None else "braking to rest, then zero rpm"
         code = alarm_key(Fault.ESC_WATCHDOG) if verdict.tripped else ""
-        message = f"no fresh thruster command for {self.esc.timeout_s:g} s: thrusters at zero rpm"
+        message = f"no fresh thruster command for {self.esc.timeout_s:g} s: {action}"
         for ch in self.alarms.set(code, message):
             raised = ch.edge is AlarmEdge.RAISED
             if raised:
-                text, data = ch.message, alarm_data(ch, action="thrusters at zero rpm",
-                                                    detected_after_s=verdict.stale_s)  # fmt: skip
+                text, data = ch.message, alarm_data(ch, action=action, detected_after_s=verdict.stale_s)
             else:
                 text, data = "thruster commands back: ESC watchdog cleared", alarm_data(ch)
             self.ctx.event(ch.edge.value, text, t_s=t, step=k, **data)
             (self.ctx.log.warning if raised else self.ctx.log.info)("t=%.1f s %s", t, text)
+
+    def _failsafe_rpm(self, t: float) -> tuple[float, ...]:
+        """Once the watchdog has tripped: the brake's rpm from the vehicle's own velocity while it brakes,
+        zero rpm before and after (or always, with ``command_loss: zero``)."""
+        zero = (0.0,) * self.sim.params.n_thrusters
+        if self.brake is None:
+            return zero
+        s = self.sim.state
+        cn, ce, cd = self.sim.current.value()
+        cu, cv = ned_to_body(cn, ce, s.psi)
+        rpm = self.brake.rpm(t, (s.u, s.v, s.w, s.r), (s.u - cu, s.v - cv, s.w - cd))
+        return zero if rpm is None else rpm
 
     def _flush_log(self) -> None:
         for a in self.sim.take_log():

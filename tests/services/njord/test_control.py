@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
+from common.allocation import ALLOCATORS, WeightedPinvAllocator, make_allocator
 from common.mathutil import bearing, body_to_ned, ned_to_body, wrap_angle
 from common.messages import ManualCommand, Measurement, NjordModeRequest, Sensors, Setpoint
 from common.vehicle import ControlParams, load_vehicle
-from services.njord_control.allocation import ALLOCATORS, WeightedPinvAllocator, make_allocator
 from services.njord_control.control import Controller, parse_mode_request
 from services.njord_control.guidance import ReferenceModel, Target
 from services.njord_control.observer import OBSERVERS, EkfObserver, ObserverNoise

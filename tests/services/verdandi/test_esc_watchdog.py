@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 from typing import Any
 
 import pytest
@@ -93,7 +94,7 @@ class Ctx:
         return []
 
 
-def verdandi(lockstep: bool, **faults: float) -> tuple[Verdandi, Ctx]:
+def verdandi(lockstep: bool, **faults: float | str) -> tuple[Verdandi, Ctx]:
     sc = Scenario.model_validate({**BASE, "faults": faults})
     ctx = Ctx()
     args = argparse.Namespace(realtime=None if lockstep else 3.0)
@@ -128,7 +129,7 @@ def test_healthy_lockstep_run_never_alarms():
 
 
 def test_real_time_stream_that_stops_trips_once_then_clears_once():
-    v, ctx = verdandi(lockstep=False)
+    v, ctx = verdandi(lockstep=False, command_loss="zero")
     inbox = Inbox()
     dead = range(20, 50)  # Njord silent for 3 s of vehicle time (killed, hung, or the router gone)
     rpm = run(v, inbox, 80, False, lambda k: k not in dead)
@@ -146,10 +147,61 @@ def test_real_time_stream_that_stops_trips_once_then_clears_once():
 
 
 def test_configured_timeout_and_no_alarm_before_the_first_command():
-    v, ctx = verdandi(lockstep=False, esc_timeout_s=1.0)
+    v, ctx = verdandi(lockstep=False, esc_timeout_s=1.0, command_loss="zero")
     rpm = run(v, Inbox(), 60, False, lambda k: 30 <= k < 35)  # Njord starts late, then dies
     assert alarms(ctx) == [("alarm", 44)]  # none for steps 0-29; 1.0 s after the step-34 command
     assert all(r == (0.0,) * 5 for r in rpm[:30]) and rpm[43] == tuple(FWD) and rpm[44] == (0.0,) * 5
+
+
+def cruise(v: Verdandi, speed: float = 0.3) -> None:
+    """Put the vehicle at ``speed`` ahead with its rotors turning (as mid-transit)."""
+    v.sim.state = v.sim.state._replace(u=speed)
+
+
+def travel(v: Verdandi, rpm_log: list[tuple[float, ...]], steps: int) -> float:
+    """Step the service with no command at all (Njord dead) and return the distance covered."""
+    n0, e0 = v.sim.state.north, v.sim.state.east
+    inputs = {i.name: i for i in v.all_inputs()}
+    inbox = Inbox()
+    for _ in range(steps):
+        k = v.step_index
+        v.sim.outputs()
+        assert v.advance(StepInputs(k, Clock(step=k, t_s=v.t, dt_s=v.dt, lockstep=False), inbox, inputs)) == ""
+        rpm_log.append(v.rpm)
+    return math.hypot(v.sim.state.north - n0, v.sim.state.east - e0)
+
+
+def test_brake_failsafe_stops_the_vehicle_within_a_metre_then_zero_rpm():
+    """The default (``command_loss: brake``): once tripped, reverse thrust against the vehicle's velocity,
+    a bounded share of the maximum, until it is at rest; then the rotors stop. From 0.3 m/s Minerva stops
+    within a metre of where the commands stopped; coasting (``zero``) runs on for metres."""
+    runs = {}
+    for mode in ("brake", "zero"):
+        v, ctx = verdandi(lockstep=False, command_loss=mode)
+        run(v, Inbox(), 10, False, lambda k: True)  # a healthy stream first: the watchdog is armed
+        cruise(v)
+        rpm: list[tuple[float, ...]] = []
+        runs[mode] = (travel(v, rpm, 300), rpm, v, ctx)  # 30 s with no command
+    d_brake, rpm, v, ctx = runs["brake"]
+    d_zero = runs["zero"][0]
+    assert d_brake < 1.0 < 2.0 < d_zero
+    assert any(r[3] < 0 and r[4] < 0 for r in rpm[:20])  # astern on the forward pair while it brakes
+    assert rpm[-1] == (0.0,) * 5 and v.sim.state.speed() < 0.05  # then at rest with the rotors stopped
+    raised = next(e for e in ctx.events if e["kind"] == "alarm")
+    assert raised["action"] == "braking to rest, then zero rpm"
+
+
+def test_brake_failsafe_hands_back_on_fresh_commands_and_brakes_again_next_time():
+    v, _ = verdandi(lockstep=False)
+    run(v, Inbox(), 10, False, lambda k: True)
+    cruise(v)
+    travel(v, [], 100)
+    assert v.brake is not None and v.brake.done
+    assert run(v, Inbox(), 3, False, lambda k: True)[-1] == tuple(FWD) and not v.brake.done  # Njord back
+    cruise(v)
+    rpm: list[tuple[float, ...]] = []
+    travel(v, rpm, 10)
+    assert any(r[3] < 0 for r in rpm)  # the next loss brakes again
 
 
 def test_real_time_needs_the_wall_clock_to_agree():

@@ -1,7 +1,8 @@
 """The ESC watchdog through the real system (issue 13, row 1): Verdandi, Njord, Frigg and the obstacle feed
 as real processes on a real router, in real time, running transit_demo. Njord is SIGKILLed mid-transit:
-the thrusters must stop on their own within ``faults.esc_timeout_s`` (0.5 s of vehicle time) of Njord's
-last command, nothing drive the vehicle any more, and Verdandi publish one esc_watchdog alarm. Before that,
+within ``faults.esc_timeout_s`` (0.5 s of vehicle time) of Njord's last command the vehicle's own failsafe
+must brake it to rest (within a metre of where it was) and stop the rotors, nothing drive it on, and
+Verdandi publish one esc_watchdog alarm. Before that,
 a hang (SIGSTOP, which keeps the liveliness token) raises it once and SIGCONT clears it once. Everything
 about the vehicle is read from the truth topic."""
 
@@ -155,8 +156,10 @@ def test_thrusters_stop_when_njord_dies_or_hangs(router_endpoint, tmp_path):
         procs["njord"].send_signal(signal.SIGCONT)
         assert [k for k, _ in stalled] == ["alarm"], stalled
         assert stalled[0][1] == pytest.approx(hang_last_t + ESC_TIMEOUT_S, abs=0.11)  # the step it tripped
-        hung = w.truth_between(hang_last_t + ESC_TIMEOUT_S + SPIN_DOWN_S, cont_t)
+        # the vehicle's failsafe brakes it to rest (about 2.5 s from cruise), then the rotors stop
+        hung = w.truth_between(cont_t - 1.0, cont_t)
         assert hung and max(abs(f) for g in hung for f in g.thrust) < 0.5  # stopped while Njord hangs
+        assert max(g.speed for g in hung) < 0.06, [g.speed for g in hung]
         w.until(lambda: len(w.alarms()) >= base + 2, 20, "the alarm to clear after SIGCONT")
         assert [k for k, _ in w.alarms()[base:]] == ["alarm", "alarm_cleared"]
         w.until(ready, 60, "the transit to go on")
@@ -173,23 +176,22 @@ def test_thrusters_stop_when_njord_dies_or_hangs(router_endpoint, tmp_path):
         assert [k for k, _ in raised] == ["alarm"], raised  # once, never re-sent
         assert raised[0][1] == pytest.approx(last_t + ESC_TIMEOUT_S, abs=0.11)
         event = [e for e in w.events if e.kind == "alarm" and e.data.get("code") == "esc_watchdog"][-1]
-        assert event.data["action"] == "thrusters at zero rpm" and event.data["detected_after_s"] <= ESC_TIMEOUT_S
+        assert event.data["action"] == "braking to rest, then zero rpm"
+        assert event.data["detected_after_s"] <= ESC_TIMEOUT_S
         before = w.truth_between(last_t - 1.0, last_t)
         assert max(abs(f) for g in before for f in g.thrust) > 5.0  # it was driving (so zero below means stopped)
-        stopped = w.truth_between(last_t + ESC_TIMEOUT_S + SPIN_DOWN_S)
-        assert stopped and max(abs(f) for g in stopped for f in g.thrust) < 0.5, [g.thrust for g in stopped[:3]]
-        # From the kill until the thrusters are still, the vehicle runs at most ~0.5 s on the old rpm, then
-        # spins down: well under a metre. After that it coasts on its momentum (Minerva with added mass is
-        # ~750 kg in surge against 29 N/(m/s) of linear damping: from 0.3 m/s about 1 m more in 4.5 s, 3 m in
-        # all), which no ESC can stop; what the watchdog promises is that nothing drives it any more.
+        # From the kill: at most ~0.5 s on the old rpm, then the vehicle's own brake (astern against its
+        # velocity) brings it to rest and the rotors stop. Coasting with the rotors stopped would run on ~3 m
+        # from 0.3 m/s (Minerva with added mass is ~750 kg in surge against 29 N/(m/s) of linear damping).
         after = w.truth_between(kill_t)
         p0 = after[0]
-        safe = [g for g in after if g.t_s <= last_t + ESC_TIMEOUT_S + SPIN_DOWN_S]
-        excursion = max(math.hypot(g.north - p0.north, g.east - p0.east) for g in safe)
+        excursion = max(math.hypot(g.north - p0.north, g.east - p0.east) for g in after)
         assert excursion < 1.0, excursion
-        coast = w.truth_between(last_t + ESC_TIMEOUT_S + SPIN_DOWN_S)
-        assert all(b.speed <= a.speed + 0.005 for a, b in itertools.pairwise(coast))  # never driven
-        assert coast[-1].speed < 0.6 * p0.speed, (p0.speed, coast[-1].speed)  # on the last rpm it would keep ~0.3
+        braking = w.truth_between(last_t + ESC_TIMEOUT_S + SPIN_DOWN_S)
+        assert all(b.speed <= a.speed + 0.01 for a, b in itertools.pairwise(braking))  # never driven on
+        tail_ = w.truth_between(last_t + 7.0)
+        assert tail_ and max(abs(f) for g in tail_ for f in g.thrust) < 0.5, [g.thrust for g in tail_[:3]]
+        assert max(g.speed for g in tail_) < 0.06, (p0.speed, [g.speed for g in tail_])
     except AssertionError as exc:
         raise AssertionError(f"{exc}\n{tail()}") from None
     finally:

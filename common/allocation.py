@@ -5,6 +5,9 @@ file's thruster model T = k K_T(J)/K_T(0) |n| n, including the thrust loss with 
 bollard-only inverse ignores (about 29 % at 0.3 m/s on Minerva's forward pair). When the demand exceeds
 what the thrusters give, heave and yaw are served first and surge/sway are scaled down together, so a
 big transit demand never costs depth or heading.
+
+In common because two sides allocate: Njord its control force, and the vehicle's own failsafe (Verdandi's
+brake when the command stream stops) the force that brings the vehicle to rest.
 """
 
 from __future__ import annotations
