@@ -78,6 +78,14 @@ def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str = "client") -> 
 RECONNECT_RETRY = '{"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}'
 
 
+#: zenoh's link lease (transport/link/tx/lease): a session that has sent nothing, not even a keep-alive, for
+#: this long is closed by the other side and its liveliness tokens vanish. zenoh's 10 s default leaves a hung
+#: (SIGSTOPped) service present for 9.5 s; 1 s drops it in about 0.75 s (measured on this router), inside the
+#: 2 s in which a lost lockstep peer must be named. Keep-alives are sent by zenoh's own threads (a quarter
+#: of the lease), so a busy Python loop does not trip it; only a stopped or frozen process does.
+LINK_LEASE_MS = 1000
+
+
 def make_config(
     mode: str = "client",
     connect: list[str] | None = None,
@@ -87,6 +95,7 @@ def make_config(
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("transport/link/tx/lease", str(LINK_LEASE_MS))
     if connect:
         c.insert_json5("connect/endpoints", json.dumps(connect))
         ms = -1 if connect_timeout_s < 0 else int(connect_timeout_s * 1000)

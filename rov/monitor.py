@@ -161,6 +161,8 @@ class MissionMonitor:
             self.plans.append(entry)
             if e.data.get("reason", "initial") != "initial":
                 self.replans.append({"t_s": e.t_s, **e.data, "steps": entry["steps"]})
+        elif e.kind == "resumed" and e.source == "frigg":
+            self._close_reactive_actions(e.t_s)
         elif e.kind == "action_started":
             name = e.data.get("action")
             if e.data.get("resumed"):  # a restarted Frigg carries on the action its journal had in force
@@ -200,6 +202,16 @@ class MissionMonitor:
                     "depth": e.data.get("depth"),
                 }
             )
+
+    def _close_reactive_actions(self, t_resumed: float) -> None:
+        """A restarted Frigg resumes its deliberative action from the journal, but its reactive layer starts
+        afresh (it re-triggers from what it sees): a reactive action open at the crash ended with the process
+        that ran it, at the last status it published (or at the restart, if none came)."""
+        last = self.last_status.t_s if self.last_status is not None else t_resumed
+        for a in self.actions:
+            if a["end_s"] is None and a.get("layer") == "reactive":
+                a["end_s"] = max(a["start_s"], min(last, t_resumed))
+                a["interrupted"] = "frigg restarted"
 
     def fault_excursion(self) -> dict[str, Any] | None:
         """The first scripted fault, how soon an alarm followed and how far the vehicle went (rov.faults.

@@ -1,7 +1,7 @@
 """The shared peer watcher and lockstep recovery (issue 13) through a real router, with the four services as real
 processes: a stray clock or a forged mission status changes nothing; a second Verdandi with the same vehicle
-id is refused; a SIGKILLed lockstep peer is named within 2 s, rejoins when restarted within the grace, and
-ends the run with "peer lost: njord" when it is not."""
+id is refused; a SIGKILLed or SIGSTOPped lockstep peer is named within 2 s, rejoins when restarted (or
+woken) within the grace, and ends the run with "peer lost: njord" when it is not."""
 
 from __future__ import annotations
 
@@ -225,6 +225,26 @@ def test_a_killed_lockstep_peer_is_named_within_2_s_and_rejoins_when_restarted(l
     assert not lockstep.final, lockstep.final
     assert lockstep.alarms("verdandi", "alarm_cleared", "njord")
     assert len(lockstep.alarms("verdandi", "alarm", "njord")) == 1  # raised once, never re-sent
+
+
+def test_a_hung_lockstep_peer_is_named_within_2_s_and_rejoins_when_it_wakes(lockstep: Run):
+    """SIGSTOP keeps the process and its socket: only the link lease (common.session.LINK_LEASE_MS) ends its
+    session and its token. On SIGCONT the service finds its session gone, reconnects, re-declares its token
+    and answers the step Verdandi has been re-sending."""
+    t_stop = time.monotonic()
+    lockstep.procs["njord"].send_signal(signal.SIGSTOP)
+    try:
+        assert lockstep.wait(lambda: bool(lockstep.alarms("verdandi", "alarm", "njord")), 8), lockstep.log("verdandi")
+        t_alarm, alarm = lockstep.alarms("verdandi", "alarm", "njord")[0]
+        assert t_alarm - t_stop < 2.0, t_alarm - t_stop
+        assert alarm.data["code"] == "peer_lost"
+        stalled_at = lockstep.step()
+    finally:
+        lockstep.procs["njord"].send_signal(signal.SIGCONT)
+    assert lockstep.wait(lambda: lockstep.step() >= stalled_at + 30, 60), lockstep.log("njord")
+    assert not lockstep.final, lockstep.final
+    assert lockstep.alarms("verdandi", "alarm_cleared", "njord")
+    assert len(lockstep.alarms("verdandi", "alarm", "njord")) == 1
 
 
 @pytest.fixture

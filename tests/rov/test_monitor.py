@@ -87,3 +87,23 @@ def test_an_action_a_restarted_frigg_resumes_is_one_action_not_two():
         ("Mapping", 10.0, 40.0, [25.0]),
         ("Mapping", 50.0, None, None),
     ]
+
+
+def test_a_reactive_action_open_when_frigg_died_ends_at_its_last_status_when_frigg_resumes():
+    """The reactive layer is not journaled: a restarted Frigg starts it afresh, so the take-over that was in
+    force ended with the process (at its last status); the deliberative action it resumes stays open."""
+    from common.messages import MissionStatus
+
+    m = MissionMonitor(load_scenario(TRANSIT_DEMO))
+
+    def ev(t: float, kind: str, **data: object) -> None:
+        m.feed(Event(source="frigg", kind=kind, t_s=t, data=dict(data)), 0.0)
+
+    ev(10.0, "action_started", action="Transit", layer="global")
+    ev(20.0, "action_started", action="ObstacleAvoidance", layer="reactive")
+    status = {"layer": "reactive", "plan": [], "plan_index": 0, "north": 0.0, "east": 0.0, "depth": 5.0}
+    m.feed(MissionStatus(step=230, t_s=23.0, state="running", action="Transit", **status), 0.0)
+    ev(31.0, "resumed")  # killed after 23 s, back from its journal at 31 s
+    ev(31.0, "action_started", action="Transit", layer="global", resumed=True)
+    got = [(a["name"], a["start_s"], a["end_s"], a.get("interrupted")) for a in m.actions]
+    assert got == [("Transit", 10.0, None, None), ("ObstacleAvoidance", 20.0, 23.0, "frigg restarted")]
