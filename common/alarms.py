@@ -77,6 +77,11 @@ def alarm_key(code: str, subject: str = "") -> str:
     return f"{code}/{subject}" if subject else code
 
 
+#: event data key: the Unix time (s) at which a service raised an alarm (Node.event stamps it); the monitor
+#: takes it out of the summary (it differs run to run) and measures detection from it
+RAISED_WALL = "raised_wall_unix"
+
+
 def alarm_data(change: AlarmChange, action: str = "", detected_after_s: float | None = None) -> dict[str, object]:
     """The event data every alarm carries: its ``code`` and ``subject`` (split from the latch key), what the
     service did about it (``action``) and, when known, how long after the fault it was detected."""

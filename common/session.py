@@ -22,7 +22,7 @@ from typing import Any, TypeVar
 
 import zenoh
 
-from common.alarms import EventHold
+from common.alarms import RAISED_WALL, AlarmEdge, EventHold
 from common.cli_types import timeout_or_forever
 from common.codec import DecodeError, decode, encode
 from common.messages import DEFAULT_VEHICLE, PUBLISHED_EVENT, Event, Message, key
@@ -264,6 +264,10 @@ class Node:
         self._decl.append(self.session.declare_queryable(key_expr, on_query))
 
     def event(self, kind: str, message: str = "", t_s: float = 0.0, step: int | None = None, **data: Any) -> None:
+        if kind == AlarmEdge.RAISED.value:
+            # when it was raised, on this host's clock: an alarm held over a router outage arrives late, and
+            # detection is measured from here (rov.faults), not from its arrival
+            data = {**data, RAISED_WALL: round(time.time(), 3)}
         try:
             ev = Event(source=self.service, kind=kind, t_s=t_s, step=step, message=message, data=data)
         except Exception:

@@ -86,8 +86,18 @@ class FaultLog:
     entries: list[dict[str, Any]] = field(default_factory=list)
     orphan_clears: int = 0
 
-    def add(self, kind: str, source: str, t_s: float, message: str, data: dict[str, Any], wall: float) -> bool:
-        """Fold one event; True if it was an alarm edge."""
+    def add(
+        self,
+        kind: str,
+        source: str,
+        t_s: float,
+        message: str,
+        data: dict[str, Any],
+        wall: float,
+        raised_wall_unix: float | None = None,
+    ) -> bool:
+        """Fold one event; True if it was an alarm edge. ``wall``: when it arrived (monotonic);
+        ``raised_wall_unix``: when the service raised it (Unix time), if it said."""
         if kind not in (AlarmEdge.RAISED.value, AlarmEdge.CLEARED.value):
             return False
         code = str(data.get("code") or "")
@@ -109,6 +119,7 @@ class FaultLog:
                     "action": data.get("action") or "",
                     "cleared_t_s": None,
                     "_wall": wall,
+                    "_raised_wall_unix": raised_wall_unix,
                 }
             )
             return True
@@ -135,7 +146,12 @@ def first_fault(
     """The first scripted fault: a process fault the runner applied (kill, hang, router restart) or a sim
     fault Verdandi applied (freeze_sensor, sensor_jump), as {t_s, what, wall}; None without any."""
     cands = [
-        {"t_s": float(p["t_s"]), "what": f"{p['kind']} {p.get('service') or ''}".strip(), "wall": p.get("_wall")}
+        {
+            "t_s": float(p["t_s"]),
+            "what": f"{p['kind']} {p.get('service') or ''}".strip(),
+            "wall": p.get("_wall"),
+            "wall_unix": p.get("_wall_unix"),
+        }
         for p in process_faults
         if p.get("kind") in APPLIED_KINDS and isinstance(p.get("t_s"), int | float)
     ]

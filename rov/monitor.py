@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from common.alarms import RAISED_WALL
 from common.events import ObstacleAnnouncement
 from common.messages import (
     PUBLISHED_EVENT,
@@ -149,7 +150,9 @@ class MissionMonitor:
             self.process_faults.append(dict(entry))
 
     def _event(self, e: Event, wall: float = 0.0) -> None:
-        if self.fault_log.add(e.kind, e.source, e.t_s, e.message, e.data, wall):
+        raised_wall = e.data.pop(RAISED_WALL, None) if RAISED_WALL in e.data else None
+        raised_wall = raised_wall if isinstance(raised_wall, int | float) else None
+        if self.fault_log.add(e.kind, e.source, e.t_s, e.message, e.data, wall, raised_wall):
             self.events.append({"t_s": e.t_s, "source": e.source, "kind": e.kind, "message": e.message, **e.data})
             return
         if e.kind == PUBLISHED_EVENT:  # a service's final publish counts, for the recording check
@@ -227,7 +230,6 @@ class MissionMonitor:
             return None
         after = sorted((f for f in faults if f["t_s"] >= t0 - 1e-9), key=lambda f: (f["t_s"], f["_wall"]))
         alarm = after[0] if after else None
-        wall = first.get("wall")
         return {
             "fault": first["what"],
             **ex,
@@ -235,9 +237,7 @@ class MissionMonitor:
                 {k: alarm[k] for k in ("t_s", "source", "code", "subject", "detected_after_s")} if alarm else None
             ),
             "detected_after_s": round(alarm["t_s"] - t0, 6) if alarm else None,
-            "detected_after_wall_s": (
-                round(alarm["_wall"] - wall, 3) if alarm and isinstance(wall, float) and alarm["_wall"] else None
-            ),
+            "detected_after_wall_s": _detected_wall(alarm, first),
         }
 
     def final_goal(self) -> dict[str, float]:
@@ -341,3 +341,16 @@ class MissionMonitor:
 
 #: Summary fields that depend on the wall clock; everything else is deterministic for a fixed seed.
 WALL_CLOCK_FIELDS = ("wall_time_s", "startup_s", "real_time_factor")
+
+
+def _detected_wall(alarm: dict[str, Any] | None, fault: dict[str, Any]) -> float | None:
+    """Wall seconds from a fault to its first alarm: from the service's own raise stamp when both sides
+    have one (an alarm held over a router outage arrives late, but was raised in time), else from when the
+    monitor saw each."""
+    if alarm is None:
+        return None
+    raised, applied = alarm.get("_raised_wall_unix"), fault.get("wall_unix")
+    if isinstance(raised, int | float) and isinstance(applied, int | float):
+        return round(raised - applied, 3)
+    arrived, seen = alarm.get("_wall"), fault.get("wall")
+    return round(arrived - seen, 3) if isinstance(arrived, float) and isinstance(seen, float) and arrived else None

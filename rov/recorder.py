@@ -401,11 +401,20 @@ def read_attachment(path: str | Path, name: str) -> bytes | None:
 def read_log(path: str | Path, topics: set[str] | None = None) -> Iterator[tuple[str, int, Any]]:
     """(topic, log time ns, decoded JSON) of every JSON message in an MCAP log, in log-time order;
     ``topics`` filters by the key's last two chunks (e.g. {"verdandi/truth", "njord/nav"})."""
+    # In file order, then one stable sort by log time: the reader's own log-time ordering merges with a
+    # heap whose comparisons are Python calls, most of the cost of reading a long run back.
+    keep: dict[int, bool] = {}
+    rows: list[tuple[int, str, bytes]] = []
     with open(path, "rb") as f:
         reader = make_reader(f)
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            if channel.message_encoding != "json":
-                continue
-            if topics is not None and "/".join(channel.topic.split("/")[-2:]) not in topics:
-                continue
-            yield channel.topic, message.log_time, json.loads(message.data)
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            wanted = keep.get(channel.id)
+            if wanted is None:
+                wanted = keep[channel.id] = channel.message_encoding == "json" and (
+                    topics is None or "/".join(channel.topic.split("/")[-2:]) in topics
+                )
+            if wanted:
+                rows.append((message.log_time, channel.topic, message.data))
+    rows.sort(key=lambda r: r[0])
+    for log_time, topic, data in rows:
+        yield topic, log_time, json.loads(data)

@@ -169,6 +169,7 @@ class Supervisor:
             "message": message,
             **data,
             "_wall": now,
+            "_wall_unix": time.time(),  # the same clock as the services' alarm stamps (common.alarms.RAISED_WALL)
         }
         self._say(f"rov run: {kind}: {message} (t={self.sim_t:.1f} s, wall {now - self.wall0:.1f} s)")
         self._note(entry)

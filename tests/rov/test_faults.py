@@ -4,6 +4,7 @@ the new expectations and the recording check of restarted services."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -172,6 +173,25 @@ def test_monitor_lists_faults_process_faults_and_the_excursion():
                                  "verdandi/alarm_cleared": 1}  # fmt: skip
     rows = fault_timeline(s)
     assert [r["by"] for r in rows] == ["rov run", "frigg", "verdandi", "rov run"]
+
+
+def test_detection_counts_from_the_services_raise_stamp_not_from_a_late_arrival():
+    """A router restart: the alarms are raised at once but held until the router is back (common.alarms.
+    EventHold), so they arrive seconds later. Detection is from the raise stamp; the stamp stays out of
+    the summary (it differs run to run)."""
+    from common.alarms import RAISED_WALL
+
+    m = MissionMonitor(load_scenario(TRANSIT_DEMO))
+    for k in range(0, 200):
+        m.feed(_truth(k / 10, 0.0, 0.0, 5.0), 100.0 + k / 10)
+    m.note_process_fault({"kind": "router_restart", "service": None, "t_s": 10.0, "message": "router down",
+                          "_wall": 110.0, "_wall_unix": 1_000_010.0})  # fmt: skip
+    alarm = _alarm(AlarmEdge.RAISED, "peer_lost/verdandi", 10.0, source="njord")
+    alarm.data[RAISED_WALL] = 1_000_010.4  # as Node.event stamps it
+    m.feed(alarm, 112.5)
+    fx = m.summary(20.0, 1.0)["fault_excursion"]
+    assert fx["detected_after_wall_s"] == pytest.approx(0.4)  # not 2.5 s: when it arrived
+    assert all(RAISED_WALL not in e for e in m.events) and RAISED_WALL not in json.dumps(m.summary(20.0, 1.0))
 
 
 def test_a_run_without_faults_has_empty_fault_fields():
