@@ -8,14 +8,19 @@ that silently ignores a construct returns wrong plans.
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pddl
 import pddl.exceptions
+from lark import Lark, Transformer
 from pddl.logic.base import And, Not
 from pddl.logic.predicates import EqualTo, Predicate
+from pddl.parser import GRAMMAR_FILE, PARSERS_DIRECTORY
+from pddl.parser.base import BaseParser
 from pddl.parser.domain import DomainParser
 from pddl.parser.problem import ProblemParser
 
@@ -139,10 +144,52 @@ def _add_requirement(text: str, req: str) -> str:
 _PARSERS: dict[str, Callable[[str], object]] = {}
 
 
+def cache_dir() -> Path | None:
+    """Where the parser tables are kept between processes (env ROV_CACHE_DIR, else the user's cache
+    directory); None if it cannot be made, and then every process builds them anew."""
+    root = os.environ.get("ROV_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "rov-autonomy"
+    )
+    try:
+        os.makedirs(root, mode=0o700, exist_ok=True)
+    except OSError:
+        return None
+    return Path(root) if os.access(root, os.W_OK) else None
+
+
+def _with_cache(cls: type[BaseParser]) -> BaseParser:
+    """The library's parser, built with lark's grammar-analysis cache. Building the LALR tables from the
+    library's grammar takes 1-3 s per parser kind, in every process that plans (Frigg stalled its first
+    real-time step that long; ``rov plan`` spent most of its time there); lark keeps the tables in a file
+    keyed by the grammar's hash, so a changed grammar (another ``pddl`` release) is built anew. The
+    file is a pickle, so it lives in the user's own cache directory, not in a shared temporary one."""
+    where = cache_dir()
+    if where is None:
+        return cls()
+    parser = cls.__new__(cls)
+    Transformer.__init__(parser)
+    parser._transformer = cls.transformer_cls()
+    parser._parser = Lark(
+        GRAMMAR_FILE.read_text(),
+        parser="lalr",
+        import_paths=[PARSERS_DIRECTORY],
+        start=cls.start_symbol,
+        transformer=parser._transformer,
+        cache=str(where / f"pddl-{cls.start_symbol}-{pddl.__version__}.lark"),
+    )
+    return parser
+
+
+def warm_parsers() -> None:
+    """Build both parsers now (a service calls this at start-up, before its first real-time step)."""
+    _parser("domain")
+    _parser("problem")
+
+
 def _parser(kind: str) -> Callable[[str], object]:
     """Building the library's lark parser costs more than parsing a small file: keep one per kind."""
     if kind not in _PARSERS:
-        _PARSERS[kind] = DomainParser() if kind == "domain" else ProblemParser()
+        _PARSERS[kind] = _with_cache(DomainParser if kind == "domain" else ProblemParser)
     return _PARSERS[kind]
 
 

@@ -51,7 +51,7 @@ from services.frigg_autonomy.journal import (
     progress_of,
     restore,
 )
-from services.frigg_autonomy.mission import Inputs
+from services.frigg_autonomy.mission import Inputs, warm_up
 from services.frigg_autonomy.reactive import ReactiveLayer, ReactiveParams, control_execution
 from services.frigg_autonomy.supervisor import Frigg, GoalRequest, Supervisor, apply_goal_request, parse_goal_request
 
@@ -95,6 +95,7 @@ class FriggService(Service):
 
     def __init__(self, scenario: object, args: argparse.Namespace, ctx: Context) -> None:
         super().__init__(scenario, args, ctx)
+        warm_up()  # before the liveliness token: the first step must not build the planner's parsers
         self.lock = threading.Lock()  # detections, goal requests and runner hooks arrive on other threads
         self.peers_lost: set[str] = set()
         self.clock_restarted = False

@@ -293,6 +293,19 @@ def _domain(path: str) -> object:
     return parse_domain(path)
 
 
+def warm_up() -> None:
+    """Import the planner, build its parsers and parse the ROV domains at start-up: the first plan of a
+    process otherwise spends 0.5-3 s there, which in a real-time run is a first step that long (peers
+    then rightly report Frigg silent and the ESCs trip)."""
+    from planner import api  # noqa: F401 - imported for its side effect: the planner's modules loaded
+    from planner.pddl_io import warm_parsers
+    from services.frigg_autonomy.planning import rov_tasks as rt
+
+    warm_parsers()
+    for d in (rt.GLOBAL_DOMAIN, rt.LOCAL_DOMAIN, rt.DEVICE_DOMAIN):
+        _domain(str(d))
+
+
 def solve(domain_path: Path, problem_text: str, method: str, what: str) -> PlanOutcome:
     """Ground and plan one problem with a named method; PlanningFailed says why there is no plan."""
     from planner.api import METHODS, plan_task
