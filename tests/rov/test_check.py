@@ -26,6 +26,7 @@ def test_rov_check_on_transit_demo_and_a_failing_copy(tmp_path):
         TRANSIT_DEMO.read_text()
         .replace("name: transit_demo", "name: transit_strict")
         .replace("final_position_error_m: {le: 1.0}", "final_position_error_m: {lt: 0.0001}")
+        .replace("limits: {sim_time_s: 1200}", "limits: {sim_time_s: 30}")  # it fails anyway: no need to finish
     )
     out = tmp_path / "runs"
     p = rov("check", str(TRANSIT_DEMO), str(failing), "--out-root", str(out))
@@ -50,8 +51,10 @@ def test_rov_check_on_transit_demo_and_a_failing_copy(tmp_path):
     assert "## Action timeline" in report and "| Transit | deliberative |" in report
 
     strict = json.loads((out / "transit_strict" / "summary.json").read_text())
-    (bad,) = [r for r in strict["expectations"] if not r["passed"]]
-    assert bad["name"] == "final_position_error_m" and bad["expected"] == {"lt": 0.0001}
+    bad = {r["name"]: r for r in strict["expectations"] if not r["passed"]}
+    assert {"completed", "end_state", "final_position_error_m"} <= set(bad), bad  # timed out after 30 s
+    assert bad["final_position_error_m"]["expected"] == {"lt": 0.0001}
+    assert strict["end_state"] == "timed_out"
 
 
 def test_rov_check_bad_expectation_is_bad_input_before_any_run(tmp_path):

@@ -129,7 +129,7 @@ def rov_run(out: Path, *extra: str) -> tuple[int, dict]:
 
 def test_transit_demo_lockstep_completes_and_is_deterministic(tmp_path):
     code1, s1 = rov_run(tmp_path / "a")
-    code2, s2 = rov_run(tmp_path / "b")
+    code2, s2 = rov_run(tmp_path / "b", "--no-plot")  # the figures are test_plot's and the library's question
     assert code1 == 0, s1
     assert s1["completed"] is True and s1["end_state"] == "completed"
     assert s1["final_position_error_m"] <= 1.0
@@ -142,7 +142,7 @@ def test_transit_demo_lockstep_completes_and_is_deterministic(tmp_path):
         s1.pop(f), s2.pop(f)
     assert code2 == code1 and s2 == s1
 
-    _, s3 = rov_run(tmp_path / "c", "--seed", "7")
+    _, s3 = rov_run(tmp_path / "c", "--seed", "7", "--no-plot")
     assert s3["seed"] == 7 and s3["completed"] and s3["final_position"] != s1["final_position"]
 
 
