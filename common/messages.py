@@ -26,6 +26,9 @@ SERVICES = (VERDANDI, NJORD, FRIGG, VSLAM)
 LOCKSTEP_PEERS = (NJORD, FRIGG, VSLAM)
 
 DEFAULT_VEHICLE = "minerva"
+#: The operator's role (the operator station, a joystick driver): not a service, but the publisher of the
+#: commands a person gives (ManualCommand), with an identity token like a service's.
+OPERATOR = "operator"
 
 #: A value of an Event's ``data``: small scalar details only.
 Scalar = float | int | str | bool | None
@@ -36,6 +39,9 @@ class Message(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     KEY: ClassVar[str]
+    #: who publishes it, when not the service its key names (the plausibility check compares the sample's
+    #: session with this role's identity tokens)
+    PUBLISHER: ClassVar[str | None] = None
 
 
 class VehicleState(Message):
@@ -231,6 +237,7 @@ class ManualCommand(Message):
     """Joystick command for manual mode: body-frame speeds (m/s) and yaw rate (rad/s)."""
 
     KEY: ClassVar[str] = "rov/{vehicle}/njord/manual"
+    PUBLISHER: ClassVar[str | None] = OPERATOR  # for Njord, from the operator
     surge: float = 0.0
     sway: float = 0.0
     heave: float = 0.0

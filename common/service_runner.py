@@ -278,7 +278,7 @@ class Watcher:
     # ------------------------------------------------------------------ samples (zenoh's threads)
     def check(self, msg: Message, topic: str, source: str | None) -> bool:
         """Whether a sample is plausible (else it is counted as stray); a plausible one is a heartbeat."""
-        owner = _owner(topic)
+        owner = msg.PUBLISHER or _owner(topic)
         why = self._implausible(msg, owner, source)
         if why:
             self.stray_message(topic, why)
