@@ -80,21 +80,6 @@ class Inbox:
                     del many[k]
         return n
 
-    def wait_newer(self, name: str, after: int, timeout: float) -> tuple[int, Any] | None:
-        """Block until a message for ``name`` with step > ``after`` exists; return the newest."""
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
-                d = self._by_name.get(name)
-                if d:
-                    k = max(d)
-                    if k > after:
-                        return k, d[k][0]
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(left)
-
     def wait_all(self, needs: dict[str, int], timeout: float, counts: dict[str, int] | None = None) -> list[str]:
         """Block until every ``name -> step`` in ``needs`` is present (and, for a name in ``counts``, that many
         distinct messages of that step); return the names still missing."""

@@ -15,14 +15,12 @@ def test_wait_all_returns_missing_then_succeeds_when_inputs_arrive():
     assert ib.get("b", 2) == "B2" and ib.get("b", 1) is None
 
 
-def test_wait_newer_and_latest():
+def test_latest_and_keep():
     ib = Inbox(keep=3)
-    assert ib.wait_newer("clock", -1, 0.01) is None
+    assert ib.latest("clock") is None
     for k in range(5):
         ib.put("clock", k, k)
     assert ib.latest("clock") == (4, 4)
-    assert ib.wait_newer("clock", 3, 0.01) == (4, 4)
-    assert ib.wait_newer("clock", 4, 0.01) is None
     assert ib.get("clock", 0) is None  # only the last `keep` are kept
 
 
