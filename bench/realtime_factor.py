@@ -2,6 +2,8 @@
 
 Baseline: the real-time clock. The figure is simulated seconds per wall-clock second while stepping
 (first tick to final tick), so process start-up is reported separately, not hidden in the ratio.
+Each run's ``step_costs`` (common.session.StepCosts) are printed below its ratio: per service, milliseconds
+per step spent encoding and putting, decoding and in handlers, waiting for inputs, in the step, idle.
 Targets on a 2-core machine: transit_demo at >= 20x real time (foundation issue); the full mission of
 thesis 7.4.1 (thesis_7_4_1_full_mission: mapping, charging, sampling, obstacle avoidance) at >= 30x
 (issue 7), since CI runs the whole scenario library in lockstep. Both run by default.
@@ -33,7 +35,7 @@ def main() -> int:
     a = ap.parse_args()
     ok = True
     for path in a.scenarios:
-        rtf, wall, start, sim = [], [], [], 0.0
+        rtf, wall, start, sim, costs = [], [], [], 0.0, []
         for i in range(a.runs):
             with tempfile.TemporaryDirectory() as d:
                 code, s = run_mission(path, d, quiet=True, plot=False)  # figures are not part of the ratio
@@ -45,6 +47,7 @@ def main() -> int:
             rtf.append(s["real_time_factor"])
             wall.append(s["wall_time_s"])
             start.append(s["startup_s"])
+            costs.append(s.get("step_costs") or {})
             sim = s["sim_time_s"]
         name = Path(path).stem
         med = statistics.median(rtf)
@@ -57,7 +60,35 @@ def main() -> int:
             f"whole run incl. start-up {statistics.median(wall):.1f} s, start-up {statistics.median(start):.1f} s"
             f"{verdict}"
         )
+        print(breakdown(costs, sim / med if med else None))
     return 0 if ok else 1
+
+
+PARTS = ("encode", "put", "decode", "callback", "wait_inputs", "handle", "idle")
+
+
+def breakdown(runs: list[dict[str, dict[str, float]]], stepping_s: float | None) -> str:
+    """Where each service's step goes (median over the runs, ms per step): common.session.StepCosts."""
+    services = sorted({svc for r in runs for svc in r})
+    if not services:
+        return "  (no step costs in the summaries)"
+    head = "| service | steps | out/step | in/step | " + " | ".join(f"{p} ms" for p in PARTS) + " |"
+    rows = [head, "|" + "---|" * (4 + len(PARTS))]
+    for svc in services:
+        got = [r[svc] for r in runs if svc in r]
+
+        def med(f: str, got: list[dict[str, float]] = got) -> float:
+            return statistics.median(float(g.get(f, 0.0)) for g in got)
+
+        steps = med("steps") or 1.0
+        cells = [svc, f"{steps:.0f}", f"{med('samples_out') / steps:.1f}", f"{med('samples_in') / steps:.1f}"]
+        cells += [f"{med(f'{p}_ms'):.3f}" for p in PARTS]
+        rows.append("| " + " | ".join(cells) + " |")
+    if stepping_s and runs and "verdandi" in runs[0]:
+        steps = statistics.median(float(r["verdandi"].get("steps", 0)) for r in runs if "verdandi" in r)
+        if steps:
+            rows.append(f"wall per step (first to last tick): {1000 * stepping_s / steps:.3f} ms")
+    return "\n".join("  " + r for r in rows)
 
 
 if __name__ == "__main__":

@@ -655,22 +655,30 @@ class _ClockLoop:
     def loop(self) -> str:
         """Step until the run ends (its reason) or a signal stops it ("")."""
         svc, node, wall0 = self.svc, self.node, time.monotonic()
+        costs, now = node.costs, time.perf_counter
         while not node.stop.is_set():
+            t0 = now()
             k, t = svc.step_index, svc.t
             self.rec.begin()
             svc.publish_step(self.rec.out)
             self._published = list(self.rec.out.published)
             self.tick(k, t, published=self._published)
+            t1 = now()
             if self.lockstep:
                 reason = self.wait_peers(k, t)
+                costs.wait_inputs += now() - t1
                 if node.stop.is_set():
                     return ""
                 if reason:
                     return reason
             else:
                 time.sleep(max(0.0, wall0 + (k + 1) * svc.dt / self.args.realtime - time.monotonic()))
+                costs.idle += now() - t1
+            t2 = now()
             clock = Clock(step=k, t_s=t, dt_s=svc.dt, lockstep=self.lockstep)
             reason = svc.advance(StepInputs(k, clock, self.inbox, self.inputs))
+            costs.handle += (t1 - t0) + (now() - t2)  # publishing step k and advancing to k+1
+            costs.steps += 1
             if reason:
                 return reason
         return ""

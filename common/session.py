@@ -18,6 +18,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from time import perf_counter
 from typing import Any, TypeVar
 
 import zenoh
@@ -123,6 +124,36 @@ def setup_logging(name: str, level: str | None = None) -> logging.Logger:
     return logging.getLogger(name)
 
 
+#: Event kind of a service's step-cost account (:class:`StepCosts`), sent just before its last word.
+COSTS_EVENT = "step_costs"
+
+
+class StepCosts:
+    """Where a service's wall time goes, summed over the run (issue 17's breakdown): encoding and putting
+    what it publishes, decoding and validating what it receives and its handlers (on zenoh's threads),
+    waiting for a step's inputs, the step itself (``handle``, which includes its own publishing), and idle
+    time waiting for the next tick. Sums of ``perf_counter`` differences: a float add per sample, no lock
+    (a lost add under a race costs a few microseconds of accuracy, never a wrong result)."""
+
+    FIELDS = ("encode", "put", "decode", "callback", "wait_inputs", "handle", "idle")
+
+    def __init__(self) -> None:
+        self.steps = 0
+        self.samples_out = 0
+        self.samples_in = 0
+        for f in self.FIELDS:
+            setattr(self, f, 0.0)
+
+    def report(self) -> dict[str, float | int]:
+        """Per-step milliseconds of each part (totals / steps), and the counts."""
+        n = max(self.steps, 1)
+        out: dict[str, float | int] = {"steps": self.steps, "samples_out": self.samples_out,
+                                       "samples_in": self.samples_in}  # fmt: skip
+        for f in self.FIELDS:
+            out[f"{f}_ms"] = round(1000.0 * getattr(self, f) / n, 4)
+        return out
+
+
 class Node:
     """One service's zenoh session: typed publishers and subscribers, decode-error accounting,
     a liveliness token, and a clean stop on SIGINT/SIGTERM (the session is always closed, or the
@@ -138,6 +169,7 @@ class Node:
         #: prove it lost nothing
         self.published: Counter[str] = Counter()
         self._count_lock = threading.Lock()  # events are also put from zenoh's threads
+        self.costs = StepCosts()
         self._token: Any = None
         self._identity: Any = None
         self._decl: list[Any] = []
@@ -179,12 +211,18 @@ class Node:
         ke = self.key(model, service)
         pub = self.session.declare_publisher(ke, congestion_control=zenoh.CongestionControl.BLOCK)
         self._decl.append(pub)
-        published, lock, zid = self.published, self._count_lock, self._zid_bytes
+        published, lock, zid, costs, clock = self.published, self._count_lock, self._zid_bytes, self.costs, perf_counter
 
         def put(msg: M) -> None:
-            pub.put(encode(msg), attachment=zid)
+            t0 = clock()
+            data = encode(msg)
+            t1 = clock()
+            pub.put(data, attachment=zid)
+            costs.encode += t1 - t0
+            costs.put += clock() - t1
             with lock:
                 published[ke] += 1
+                costs.samples_out += 1
 
         return put
 
@@ -201,7 +239,10 @@ class Node:
         the callback is ``callback(msg, topic, source)`` with the publisher's zid from the attachment
         (None when the publisher is not a runner service)."""
 
+        costs, clock = self.costs, perf_counter
+
         def on_sample(sample: zenoh.Sample) -> None:
+            t0 = clock()
             topic = str(sample.key_expr)
             try:
                 msg = decode(sample.payload.to_bytes(), model, topic)
@@ -212,6 +253,7 @@ class Node:
                     self.log.warning("rejected payload #%d: %s", n, exc)
                     self.event("decode_error", str(exc), topic=topic, count=n)
                 return
+            t1 = clock()
             try:
                 if with_source:
                     callback(msg, topic, source_of(sample))
@@ -219,6 +261,9 @@ class Node:
                     callback(msg)
             except Exception:  # a handler bug must not kill zenoh's thread silently
                 self.log.exception("handler for %s failed", topic)
+            costs.decode += t1 - t0
+            costs.callback += clock() - t1
+            costs.samples_in += 1
 
         ke = key_expr or self.key(
             model, service if service is not None else ("*" if "{service}" in model.KEY else None)
@@ -326,6 +371,7 @@ class Node:
         def _close() -> None:
             try:
                 if report:
+                    self.event(COSTS_EVENT, f"{self.costs.steps} steps", **self.costs.report())
                     self.report_published()
                 for tok in (self._token, self._identity):
                     if tok is not None:
@@ -550,8 +596,11 @@ def step_loop(
     run, or after a restart) does not wait for answers to a step before it saw any tick (offset < 0): it
     can never get them."""
     first = True
+    costs, now = node.costs, perf_counter
     while not node.stop.is_set():
+        t0 = now()
         got = ticks.next(0.2)
+        costs.idle += now() - t0
         if got is None:
             continue
         what, k, clock, restart = got
@@ -570,12 +619,17 @@ def step_loop(
             continue
         if clock.lockstep:
             want = {n: k + off for n, off in needs.items() if k + off >= 0 and (off >= 0 or not first)}
+            t0 = now()
             missing = _wait_inputs(node, ticks, inbox, want, companions or {}, k, input_timeout_s, replay)
+            costs.wait_inputs += now() - t0
             if missing is None:  # stopped, or a new Verdandi took over while we waited
                 continue
             if missing:
                 node.log.error("step %d: going on without %s", k, ", ".join(missing))
+        t0 = now()
         handle(k, clock)
+        costs.handle += now() - t0
+        costs.steps += 1
         first = False
 
 

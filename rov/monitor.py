@@ -28,6 +28,7 @@ from common.messages import (
     TetherTension,
 )
 from common.scenario import Obstacle, Scenario
+from common.session import COSTS_EVENT
 from rov.faults import EXCURSION_WINDOW_S, SIM_FAULT_EVENTS, FaultLog, alarms_clear_at, excursion, first_fault
 
 #: Verdandi's event kinds that go into the summary's ``sim_events``.
@@ -48,6 +49,8 @@ class MissionMonitor:
     plan: list[str] | None = None
     plans: list[dict[str, Any]] = field(default_factory=list)
     published: dict[str, dict[str, int]] = field(default_factory=dict)
+    #: each service's step-cost account (common.session.StepCosts), per step, from its last words
+    step_costs: dict[str, dict[str, float]] = field(default_factory=dict)
     new_obstacles: dict[int, tuple[Obstacle, float]] = field(default_factory=dict)
     track: list[tuple[float, float, float, float]] = field(default_factory=list)
     false_detections: int = 0
@@ -157,6 +160,9 @@ class MissionMonitor:
             return
         if e.kind == PUBLISHED_EVENT:  # a service's final publish counts, for the recording check
             self.published[e.source] = {k: int(v) for k, v in e.data.items() if isinstance(v, int)}
+            return
+        if e.kind == COSTS_EVENT:  # wall-clock figures: kept out of the events (the summary stays repeatable)
+            self.step_costs[e.source] = {k: v for k, v in e.data.items() if isinstance(v, int | float)}
             return
         self.events.append({"t_s": e.t_s, "source": e.source, "kind": e.kind, "message": e.message, **e.data})
         if e.kind == "plan":
@@ -291,6 +297,7 @@ class MissionMonitor:
                 "wall_time_s": round(wall_time_s, 3),
                 "startup_s": round(startup_s, 3),
                 "real_time_factor": round(self.sim_time / stepping, 2) if stepping else None,
+                "step_costs": dict(sorted(self.step_costs.items())),
                 "plan": self.plan or [],
                 "plans": self.plans,
                 "actions": self.actions,
@@ -340,7 +347,7 @@ class MissionMonitor:
 
 
 #: Summary fields that depend on the wall clock; everything else is deterministic for a fixed seed.
-WALL_CLOCK_FIELDS = ("wall_time_s", "startup_s", "real_time_factor")
+WALL_CLOCK_FIELDS = ("wall_time_s", "startup_s", "real_time_factor", "step_costs")
 
 
 def _detected_wall(alarm: dict[str, Any] | None, fault: dict[str, Any]) -> float | None:

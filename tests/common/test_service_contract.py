@@ -76,3 +76,15 @@ def test_the_adapters_are_thin(name):
             assert not (isinstance(elt, ast.Constant) and elt.value in (None, False)), (path, node.lineno)
         if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
             assert not (isinstance(node.value, ast.Name) and node.value.id in ("node", "ctx")), (path, node.lineno)
+
+
+def test_step_costs_report_per_step_milliseconds_of_each_part():
+    from common.session import StepCosts
+
+    c = StepCosts()
+    c.steps, c.samples_out = 200, 800
+    c.encode, c.put, c.handle = 0.02, 0.1, 0.5  # seconds over the run
+    r = c.report()
+    assert r["steps"] == 200 and r["samples_out"] == 800
+    assert r["encode_ms"] == 0.1 and r["put_ms"] == 0.5 and r["handle_ms"] == 2.5 and r["idle_ms"] == 0.0
+    assert StepCosts().report()["handle_ms"] == 0.0  # no steps: no division by zero

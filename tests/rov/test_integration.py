@@ -138,6 +138,10 @@ def test_transit_demo_lockstep_completes_and_is_deterministic(tmp_path):
     assert [a["name"] for a in s1["actions"]] == s1["plan"]
     assert s1["collisions"] == 0 and not any(s1["decode_errors"].values())
     assert s1["messages"]["rov/minerva/verdandi/clock"] == s1["messages"]["rov/minerva/njord/thrusters"] + 1
+    costs = s1["step_costs"]  # each service's account of its wall time (issue 17's breakdown)
+    assert sorted(costs) == ["frigg", "njord", "verdandi", "vslam"], costs
+    assert all(c["steps"] > 100 and c["handle_ms"] > 0 and c["samples_out"] > 0 for c in costs.values()), costs
+    assert costs["verdandi"]["wait_inputs_ms"] > 0  # lockstep: it waits for the acks every step
     for f in WALL_CLOCK_FIELDS:
         s1.pop(f), s2.pop(f)
     assert code2 == code1 and s2 == s1
