@@ -15,6 +15,8 @@
 # A Verdandi that exits 1 (mission not completed) is restarted too; the run is over by then (the monitor
 # has exited), so `docker compose down` ends it.
 # To run another scenario, put it in scenarios/ and change the --scenario argument of all four services.
+# The `gui` service is the operator station (rov gui) on http://127.0.0.1:8080/; it takes no part in the
+# lockstep (Verdandi does not wait for it), so it can be opened at any time of the run.
 
 x-rov-service: &rov-service
   image: rov-autonomy:local
@@ -74,6 +76,16 @@ services:
       ["rov", "monitor", "--scenario", "scenarios/transit_demo.yaml", "--connect", "tcp/router:7447",
        "--out", "runs/compose"]
     volumes: ["runs:/app/runs"]
+
+  gui:
+    # the operator station (rov gui): http://127.0.0.1:8080/ on the host. Inside the container it must bind
+    # 0.0.0.0 to be reachable, hence --allow-remote; the published port stays on the host's loopback.
+    <<: *rov-service
+    restart: "on-failure:3"
+    command:
+      ["rov", "gui", "--http", "0.0.0.0:8080", "--allow-remote",
+       "--connect", "tcp/router:7447", "--connect-timeout-s", "-1"]
+    ports: ["127.0.0.1:8080:8080/tcp"]
 
 volumes:
   runs: {}

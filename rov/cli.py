@@ -15,10 +15,26 @@ def _cmd_run(a: argparse.Namespace) -> int:
     from rov.runner import run_mission
 
     out = a.out or f"runs/{Path(a.scenario).stem}"
+    if a.gui is not None:
+        from rov.gui.main import parse_http
+
+        try:
+            parse_http(a.gui, allow_remote=False)
+        except ValueError as exc:
+            print(f"error: {exc} (rov run --gui serves on loopback only; run `rov gui` yourself for more)",
+                  file=sys.stderr)  # fmt: skip
+            return 2
     code, _ = run_mission(
-        a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle, plot=not a.no_plot
+        a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle, plot=not a.no_plot,
+        gui=a.gui,
     )
     return code
+
+
+def _cmd_gui(a: argparse.Namespace) -> int:
+    from rov.gui.main import main as gui_main
+
+    return gui_main(a.args)
 
 
 def _cmd_check(a: argparse.Namespace) -> int:
@@ -176,6 +192,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--connect", metavar="ENDPOINT", help="use this running router instead of starting one")
     r.add_argument("--vehicle", default="minerva", help="vehicle id in key expressions (default minerva)")
     r.add_argument("--no-plot", action="store_true", help="skip the figures and report.md")
+    r.add_argument(
+        "--gui",
+        nargs="?",
+        const="127.0.0.1:8080",
+        metavar="HOST:PORT",
+        help="also start the operator station (rov gui) on HOST:PORT (default 127.0.0.1:8080) and print its URL",
+    )
     r.set_defaults(func=_cmd_run)
 
     c = sub.add_parser("check", help="run scenarios; exit 0 only if every expectation of every one holds")
@@ -246,6 +269,15 @@ def build_parser() -> argparse.ArgumentParser:
     va.add_argument("plan", help="plan file, one (action arg ...) a line")
     va.set_defaults(func=_cmd_validate)
 
+    # its options (zenoh's among them) are parsed by rov.gui.main, so other commands do not import zenoh
+    g = sub.add_parser(
+        "gui",
+        help="the operator station: a web page to watch and command a mission, or replay one (rov gui --help)",
+        add_help=False,
+    )
+    g.add_argument("args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    g.set_defaults(func=_cmd_gui)
+
     s = sub.add_parser("schema", help="print a JSON schema")
     s.add_argument("what", choices=("scenario", "messages"))
     s.set_defaults(func=_cmd_schema)
@@ -253,6 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["gui"]:  # every option is the operator station's (see build_parser)
+        return _cmd_gui(argparse.Namespace(args=argv[1:]))
     a = build_parser().parse_args(argv)
     if a.command == "router" and not a.listen:
         a.listen = ["tcp/127.0.0.1:7447"]

@@ -45,7 +45,7 @@ from common.session import ALIVE, make_config
 from rov.faults import FaultPlan, RestartPolicy
 from rov.monitor import MissionMonitor
 from rov.recorder import Recorder, compare_counts, describe_os_error
-from rov.supervisor import ROUTER, Proc, Supervisor, spawn, stop_procs  # noqa: F401 - Proc: re-exported
+from rov.supervisor import ROUTER, Proc, Supervisor, spawn, stop_procs
 
 LOG_NAME = "mission.mcap"
 #: held (flock) for the whole run, so a second run cannot write into the same directory
@@ -399,8 +399,10 @@ def run_mission(
     quiet: bool = False,
     wall_timeout_s: float | None = None,
     plot: bool = True,
+    gui: str | None = None,
 ) -> tuple[int, dict[str, object] | None]:
-    """Run one mission; return (exit code, summary)."""
+    """Run one mission; return (exit code, summary). ``gui``: also start the operator station (rov gui) on
+    this HOST:PORT; it is not supervised (no restarts) and stops with the run."""
     say = (lambda *_a: None) if quiet else (lambda *a: print(*a, flush=True))
     try:
         scenario: Scenario = load_scenario(scenario_path, seed)
@@ -432,6 +434,7 @@ def run_mission(
     monitor.wall0 = t_start
     endpoint = connect or free_endpoint()
     session: zenoh.Session | None = None
+    gui_proc: Proc | None = None
     code = 1
     summary: dict[str, object] | None = None
     signals = _Signals(monitor)
@@ -446,6 +449,8 @@ def run_mission(
         session = _open_client(endpoint, ROUTER_START_S if connect is None else 10.0, router_up)
         sub = attach_recorder(session, recorder)
         clock_sub = attach_clock(session, vehicle, sup.on_clock, sup.on_final_clock)
+        if gui is not None:  # before the services, so the page sees the first plan
+            gui_proc = start_gui(gui, endpoint, vehicle, logdir, say)
         for name, argv in service_commands(scenario_path, endpoint, vehicle, seed, realtime, out).items():
             sup.start(name, argv)
         limit = wall_timeout_s or max(120.0, 4.0 * scenario.limits.sim_time_s / (realtime or 1.0))
@@ -498,6 +503,8 @@ def run_mission(
         print(f"error: rov run: {describe_os_error(exc)} ({getattr(exc, 'filename', None) or out})", file=sys.stderr)
         code = 1
     finally:
+        if gui_proc is not None:
+            stop_procs([gui_proc])
         sup.stop(set(SERVICE_MODULES))
         recorder.close()
         if session is not None:
@@ -506,6 +513,15 @@ def run_mission(
         signals.restore()
         lock.close()  # last: until here the directory is ours
     return code, summary
+
+
+def start_gui(http: str, endpoint: str, vehicle: str, logdir: Path, say: Callable[..., None]) -> Proc:
+    """`rov run --gui`: the operator station as one more child (its output in logs/gui.log), and its URL."""
+    argv = [sys.executable, "-m", "rov.gui", "--http", http, "--connect", endpoint, "--vehicle", vehicle]
+    proc = spawn("gui", argv, logdir)
+    host, _, port = http.rpartition(":")
+    say(f"rov run: operator station on http://{host}:{port}/ (log {logdir / 'gui.log'})")
+    return proc
 
 
 def service_commands(

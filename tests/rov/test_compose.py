@@ -5,6 +5,7 @@ Python package. The checkers are plain functions, and each is also shown to reje
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import copy
 import importlib
@@ -166,13 +167,51 @@ def restart_problems(services: dict[str, Any]) -> list[str]:
     return problems
 
 
+GUI = "gui"
+
+
+def gui_problems(svc: Any) -> list[str]:
+    """The operator station (issue 14): `rov gui` with options its own parser accepts, connected to the
+    router, serving on all interfaces inside the container (so --allow-remote) with the port published on
+    the host's loopback only, restarted on failure like the services."""
+    if not isinstance(svc, dict):
+        return []
+    from rov.gui.main import add_gui_arguments, parse_http
+
+    cmd = svc.get("command")
+    if not isinstance(cmd, list) or cmd[:2] != ["rov", "gui"]:
+        return [f"{GUI}: command {cmd!r} is not `rov gui ...`"]
+    p = argparse.ArgumentParser(prog="rov gui", exit_on_error=False)
+    add_gui_arguments(p)
+    try:
+        ns = p.parse_args([str(c) for c in cmd[2:]])
+    except (argparse.ArgumentError, SystemExit) as exc:
+        return [f"{GUI}: bad options {cmd[2:]!r}: {exc}"]
+    problems = []
+    try:
+        _host, port = parse_http(ns.http, ns.allow_remote)
+    except ValueError as exc:
+        return [f"{GUI}: {exc}"]
+    if ns.connect != ["tcp/router:7447"]:
+        problems.append(f"{GUI}: connects to {ns.connect}, not the router")
+    if ROUTER not in (svc.get("depends_on") or []):
+        problems.append(f"{GUI}: does not depend on {ROUTER}")
+    ports = [str(x) for x in svc.get("ports") or []]
+    if not any(re.fullmatch(rf"127\.0\.0\.1:\d+:{port}(/tcp)?", x) for x in ports):
+        problems.append(f"{GUI}: port {port} is not published on the host's loopback ({ports})")
+    policy = str(svc.get("restart", "no"))
+    if re.fullmatch(r"on-failure:\d+", policy) is None:
+        problems.append(f"{GUI}: restart {policy!r}; expected on-failure:N")
+    return problems
+
+
 def compose_problems(compose: dict[str, Any], repo: Path = REPO) -> list[str]:
     """Everything wrong with a parsed docker-compose.yml; an empty list means it is right."""
     services = compose.get("services")
     if not isinstance(services, dict):
         return ["no services mapping"]
     problems = []
-    expected = {ROUTER, MONITOR, *SERVICE_MODULES}
+    expected = {ROUTER, MONITOR, GUI, *SERVICE_MODULES}
     if set(services) != expected:
         problems.append(
             f"services are {sorted(services)}; expected exactly {sorted(expected)}"
@@ -214,6 +253,7 @@ def compose_problems(compose: dict[str, Any], repo: Path = REPO) -> list[str]:
             parsed[name] = ns
 
     problems += restart_problems(services)
+    problems += gui_problems(services.get(GUI))
     if "frigg" in parsed and getattr(parsed["frigg"], "state_dir", None) is None:
         problems.append("frigg: no --state-dir: a restarted Frigg would start the mission over")
     problems += monitor_problems(services.get(MONITOR), parsed.get("verdandi"), repo)
@@ -390,6 +430,14 @@ MUTATIONS = {
     "router other minor": (lambda s: s["router"].update(image="eclipse/zenoh:0.11.0"), "does not match"),
     "router other image": (lambda s: s["router"].update(image="rov-autonomy:local"), "is not eclipse/zenoh"),
     "two images": (lambda s: s["frigg"].update(image="rov-frigg:local"), "different images"),
+    "gui without --allow-remote": (
+        lambda s: s["gui"]["command"].remove("--allow-remote"),
+        "gui: --http '0.0.0.0:8080' is not a loopback address",
+    ),
+    "gui port open to the network": (lambda s: s["gui"].update(ports=["8080:8080/tcp"]), "gui: port 8080 is not"),
+    "gui elsewhere": (lambda s: _replace(s["gui"], "tcp/router:7447", "tcp/other:7447"), "gui: connects to"),
+    "gui bad option": (lambda s: s["gui"]["command"].append("--colour"), "gui: bad options"),
+    "no gui": (lambda s: s.pop("gui"), "missing ['gui']"),
 }
 
 

@@ -1,0 +1,151 @@
+"""`rov gui` / `python -m rov.gui`: the operator station, a zenoh client like the services (``--connect``,
+``--vehicle``, env vars) serving the page on ``--http 127.0.0.1:8080``. Anything but a loopback address
+needs ``--allow-remote``: the page can drive the vehicle."""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import os
+import socket
+import sys
+import threading
+
+from common.session import add_zenoh_args, setup_logging, watch_parent
+from rov.gui.state import DEADMAN_S
+
+DEFAULT_HTTP = "127.0.0.1:8080"
+
+
+def add_gui_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--http",
+        default=DEFAULT_HTTP,
+        metavar="HOST:PORT",
+        help=f"address to serve the page on (default {DEFAULT_HTTP}); a non-loopback host needs --allow-remote",
+    )
+    p.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow serving on a non-loopback address (anyone who reaches it can command the vehicle)",
+    )
+    p.add_argument("--view-only", action="store_true", help="watch only: every command is refused (403)")
+    p.add_argument("--replay", metavar="MCAP", help="play a finished run's mission.mcap instead of a live system")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="state updates per second to each page (default 10)")
+    p.add_argument(
+        "--deadman-s",
+        type=float,
+        default=float(os.environ.get("ROV_GUI_DEADMAN_S", DEADMAN_S)),
+        help=f"manual control is lost after this long without a keep-alive from the page (env ROV_GUI_DEADMAN_S; "
+        f"default {DEADMAN_S})",
+    )
+    add_zenoh_args(p)
+
+
+def parse_http(value: str, allow_remote: bool) -> tuple[str, int]:
+    """'HOST:PORT' -> (host, port); ValueError for a bad value or a non-loopback host without the flag."""
+    host, sep, port_s = value.rpartition(":")
+    if not sep or not host or not port_s.isdigit() or not 0 <= int(port_s) <= 65535:
+        raise ValueError(f"--http {value!r}: expected HOST:PORT, e.g. {DEFAULT_HTTP}")
+    host = host.strip("[]")
+    loopback = host == "localhost"
+    if not loopback:
+        try:
+            loopback = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loopback = False
+    if not loopback and not allow_remote:
+        raise ValueError(
+            f"--http {value!r} is not a loopback address: anyone who reaches it could command the vehicle; "
+            "add --allow-remote to serve it there"
+        )
+    return host, int(port_s)
+
+
+def run(a: argparse.Namespace) -> int:
+    log = setup_logging("gui")
+    try:
+        host, port = parse_http(a.http, a.allow_remote)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not a.rate_hz > 0:
+        print(f"error: --rate-hz must be > 0, got {a.rate_hz}", file=sys.stderr)
+        return 2
+    if not 0 < a.deadman_s <= 5:
+        print(f"error: --deadman-s must be in (0, 5], got {a.deadman_s}", file=sys.stderr)
+        return 2
+    import uvicorn
+    import zenoh
+
+    from rov.gui.server import Station, create_app
+
+    if a.replay:
+        from rov.gui.replay import ReplayError, ReplaySource
+
+        try:
+            source = ReplaySource(a.replay, a.vehicle)
+        except ReplayError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    else:
+        from rov.gui.bridge import LiveBridge
+
+        try:
+            source = LiveBridge(a, commands=not a.view_only)
+        except zenoh.ZError as exc:
+            print(f"error: cannot open a zenoh session: {exc}", file=sys.stderr)
+            return 1
+    app = create_app(Station(source, rate_hz=a.rate_hz, deadman_s=a.deadman_s))
+    config = uvicorn.Config(
+        app,
+        host=host,
+        port=port,
+        log_level="warning",
+        timeout_graceful_shutdown=1,
+        ws_ping_interval=5,
+        ws_ping_timeout=5,
+    )
+    server = uvicorn.Server(config)
+    stop = threading.Event()
+    if watch_parent(stop, log):  # started by `rov run --gui`: stop with it
+
+        def follow() -> None:
+            stop.wait()
+            server.should_exit = True
+
+        threading.Thread(target=follow, daemon=True).start()
+    try:  # bind before saying where: a port in use is an error now, not after the URL was printed
+        sock = bind(host, port)
+    except OSError as exc:
+        print(f"error: cannot serve on {a.http}: {exc.strerror or exc}", file=sys.stderr)
+        source.close()
+        return 1
+    shown = f"[{host}]" if ":" in host else host
+    what = f"replay of {a.replay}" if a.replay else f"vehicle {a.vehicle}"
+    print(f"operator station: http://{shown}:{sock.getsockname()[1]}/ ({what})", flush=True)
+    try:
+        server.run(sockets=[sock])
+    except SystemExit as exc:  # uvicorn gives up on a startup failure
+        return int(exc.code or 1)
+    return 0
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """The listening socket uvicorn serves on (IPv4 or IPv6 by the host's form)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    sock.set_inheritable(True)
+    return sock
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="rov gui", description=__doc__.split("\n\n")[0])
+    add_gui_arguments(p)
+    return run(p.parse_args(argv))
