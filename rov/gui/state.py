@@ -17,6 +17,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from common.alarms import RAISED_WALL
+
 #: the keys a page's state is built from, as "service/topic" (the key after rov/<vehicle>/)
 STATE_TOPICS = (
     "verdandi/clock",
@@ -154,7 +156,11 @@ class StateBuilder:
         self.services[service] = alive
 
     def add_event(self, ev: Mapping[str, Any]) -> None:
-        self.events.append(dict(ev))
+        e = dict(ev)
+        data = e.get("data")
+        if isinstance(data, Mapping) and RAISED_WALL in data:  # the monitor's detection clock, not news
+            e["data"] = {k: v for k, v in data.items() if k != RAISED_WALL}
+        self.events.append(e)
 
     def update(self, samples: Mapping[str, Mapping[str, Any]], wall: float | None = None) -> None:
         """Fold the newest sample per topic ("service/topic" -> dict) in: the track, detected obstacles."""

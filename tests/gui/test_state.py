@@ -134,6 +134,15 @@ def test_each_page_reads_every_event_once_from_its_own_cursor():
     assert sb.snapshot(0, a)["events"] == []
 
 
+def test_an_alarms_raise_stamp_is_not_shown():
+    from common.alarms import RAISED_WALL
+
+    sb = StateBuilder()
+    sb.add_event({"kind": "alarm", "data": {"code": "esc_watchdog", RAISED_WALL: 1797438437.02}})
+    (e,) = sb.snapshot(0, ClientCursor())["events"]
+    assert e["data"] == {"code": "esc_watchdog"}
+
+
 def test_event_log_keeps_the_newest_when_over_its_limit():
     log = EventLog(limit=3)
     for i in range(5):
