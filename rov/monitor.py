@@ -153,7 +153,7 @@ class MissionMonitor:
             self.process_faults.append(dict(entry))
 
     def _event(self, e: Event, wall: float = 0.0) -> None:
-        raised_wall = e.data.pop(RAISED_WALL, None) if RAISED_WALL in e.data else None
+        raised_wall = e.data.pop(RAISED_WALL, None)
         raised_wall = raised_wall if isinstance(raised_wall, int | float) else None
         if self.fault_log.add(e.kind, e.source, e.t_s, e.message, e.data, wall, raised_wall):
             self.events.append({"t_s": e.t_s, "source": e.source, "kind": e.kind, "message": e.message, **e.data})

@@ -32,7 +32,8 @@ from rov.gui.commands import COMMANDS, EVENT_BUTTONS, EVENT_TEMPLATES, CommandEr
 from rov.gui.state import ZERO, ClientCursor, ManualControl, RateLimiter, StateBuilder, services_from_tokens
 
 STATIC = Path(__file__).parent / "static"
-#: after manual control ends, the station keeps its Njord identity this long (its last zero commands land)
+#: after manual control ends, the source is told "nobody drives by hand" this much later (the last zero
+#: commands land first); a live bridge keeps its operator identity regardless (rov.gui.bridge)
 IDENTITY_LINGER_S = 1.0
 log = logging.getLogger("gui")
 
@@ -103,6 +104,7 @@ class Station:
         )
 
     def identity(self, on: bool) -> None:
+        """Tell the source whether a page drives by hand (a source without the hook, a replay, ignores it)."""
         fn = getattr(self.source, "manual_identity", None)
         if fn is not None:
             fn(on)

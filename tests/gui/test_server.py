@@ -193,7 +193,7 @@ def test_the_dead_man_fires_when_keep_alives_stop_on_an_open_page():
         time.sleep(0.3)
         with src.lock:
             assert len(src.manual) == n and src.manual[-1]["surge"] == 0.0  # zero, then nothing: released
-            assert src.identity == [True]  # Njord's identity for njord/manual: kept a moment for the last zero
+            assert src.identity == [True]  # "a page drives by hand": kept a moment for the last zero
         time.sleep(1.2)
         assert src.identity == [True, False]
 
