@@ -9,6 +9,7 @@ publishers).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import ClassVar, Literal
 
@@ -452,8 +453,11 @@ MODELS: tuple[type[Message], ...] = (
 )
 
 
+@functools.lru_cache(maxsize=4096)
 def model_for_key(key_expr: str) -> type[Message] | None:
-    """Which model a concrete key carries: matched on the last chunk (and service for fixed keys)."""
+    """Which model a concrete key carries: matched on the last chunk (and service for fixed keys). Cached:
+    the recorder asks for every sample, and a run has a few dozen keys (the bound keeps a stranger's many
+    keys from growing it)."""
     parts = key_expr.split("/")
     if len(parts) != 4 or parts[0] != "rov":
         return None

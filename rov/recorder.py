@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import msgpack
+import orjson
 from mcap.data_stream import RecordBuilder
 from mcap.reader import make_reader
 from mcap.records import DataEnd, Footer
@@ -79,6 +80,13 @@ def _finite(x: Any) -> Any:
 
 
 def to_json(obj: Any) -> bytes:
+    """Compact JSON with NaN and infinities as null (JSON has neither). orjson does both at a tenth of the
+    standard library's cost (the recorder encodes every sample of the run); what it refuses (an integer
+    beyond 64 bits) goes through the standard library."""
+    try:
+        return orjson.dumps(obj)
+    except TypeError:
+        pass
     try:
         return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
     except ValueError:
