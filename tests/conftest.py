@@ -7,6 +7,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import pytest
 
@@ -53,3 +54,35 @@ def query_json(session: object, key: str, payload: bytes | None, timeout: float 
     oks = [r.ok for r in replies if r.ok is not None]
     assert len(oks) == 1, replies
     return json.loads(oks[0].payload.to_bytes())
+
+
+class CheckedRun(NamedTuple):
+    """One `rov check` of a scenario: the process, its run directory and summary."""
+
+    proc: subprocess.CompletedProcess[str]
+    dir: Path
+    summary: dict[str, Any]
+
+
+def rov_check(path: Path, out_root: Path, timeout: float = 900) -> CheckedRun:
+    """`rov check PATH` through a real router (the runner starts one) in lockstep, as a user runs it."""
+    import json
+
+    from common.scenario import load_scenario
+
+    p = subprocess.run(
+        [sys.executable, "-m", "rov.cli", "check", str(path), "--out-root", str(out_root)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=timeout,
+    )
+    d = out_root / load_scenario(path).name
+    return CheckedRun(p, d, json.loads((d / "summary.json").read_text()))
+
+
+@pytest.fixture(scope="session")
+def transit_demo_check(tmp_path_factory: pytest.TempPathFactory) -> CheckedRun:
+    """transit_demo checked once for the whole session: the scenario library, `rov check`'s own test and the
+    determinism test each judge this same run (the suite's time budget: a run is ~40 s on 2 cores)."""
+    return rov_check(TRANSIT_DEMO, tmp_path_factory.mktemp("transit_demo_check"))

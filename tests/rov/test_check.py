@@ -1,5 +1,6 @@
-"""`rov check` through a real router on transit_demo: expectations judged, the log lossless (published =
-recorded on every topic), figures and report written; and the verdict logic on its own."""
+"""`rov check` through a real router on transit_demo (the session's shared run): expectations judged, the log
+lossless (published = recorded on every topic), figures and report written; a copy that misses its
+expectations fails; and the verdict logic (several scenarios, exit codes) on its own."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import sys
 import pytest
 
 import rov.runner as runner
-from tests.conftest import ROOT, TRANSIT_DEMO
+from tests.conftest import ROOT, TRANSIT_DEMO, CheckedRun
 
 
 def rov(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -20,20 +21,10 @@ def rov(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.mark.integration
-def test_rov_check_on_transit_demo_and_a_failing_copy(tmp_path):
-    failing = tmp_path / "transit_strict.yaml"
-    failing.write_text(
-        TRANSIT_DEMO.read_text()
-        .replace("name: transit_demo", "name: transit_strict")
-        .replace("final_position_error_m: {le: 1.0}", "final_position_error_m: {lt: 0.0001}")
-        .replace("limits: {sim_time_s: 1200}", "limits: {sim_time_s: 30}")  # it fails anyway: no need to finish
-    )
-    out = tmp_path / "runs"
-    p = rov("check", str(TRANSIT_DEMO), str(failing), "--out-root", str(out))
-    assert p.returncode == 1, p.stdout + p.stderr
-    assert f"PASS {TRANSIT_DEMO}" in p.stdout and f"FAIL {failing}" in p.stdout
-
-    s = json.loads((out / "transit_demo" / "summary.json").read_text())
+def test_rov_check_passes_transit_demo(transit_demo_check: CheckedRun):
+    p, d, s = transit_demo_check
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert f"PASS {TRANSIT_DEMO}" in p.stdout
     assert s["completed"] and s["expectations"] and all(r["passed"] for r in s["expectations"])
     names = [r["name"] for r in s["expectations"]]
     assert names[:2] == ["completed", "end_state"] and "final_position_error_m" in names
@@ -43,14 +34,26 @@ def test_rov_check_on_transit_demo_and_a_failing_copy(tmp_path):
         assert t["published"] == t["recorded"] > 0, topic
     assert rec["samples"] == sum(t["recorded"] for t in rec["topics"].values())
     assert rec["topics"]["rov/minerva/verdandi/clock"]["recorded"] == s["messages"]["rov/minerva/verdandi/clock"]
-    d = out / "transit_demo"
     assert (d / "mission.mcap").stat().st_size > 10_000
     for f in ("trajectory_ne.png", "trajectory_3d.png", "states.png"):
         assert (d / f).read_bytes()[:4] == b"\x89PNG", f
     report = (d / "report.md").read_text()
     assert "## Action timeline" in report and "| Transit | deliberative |" in report
 
-    strict = json.loads((out / "transit_strict" / "summary.json").read_text())
+
+@pytest.mark.integration
+def test_rov_check_fails_a_copy_that_misses_its_expectations(tmp_path):
+    failing = tmp_path / "transit_strict.yaml"
+    failing.write_text(
+        TRANSIT_DEMO.read_text()
+        .replace("name: transit_demo", "name: transit_strict")
+        .replace("final_position_error_m: {le: 1.0}", "final_position_error_m: {lt: 0.0001}")
+        .replace("limits: {sim_time_s: 1200}", "limits: {sim_time_s: 30}")  # it fails anyway: no need to finish
+    )
+    p = rov("check", str(failing), "--out-root", str(tmp_path / "runs"))
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert f"FAIL {failing}" in p.stdout
+    strict = json.loads((tmp_path / "runs" / "transit_strict" / "summary.json").read_text())
     bad = {r["name"]: r for r in strict["expectations"] if not r["passed"]}
     assert {"completed", "end_state", "final_position_error_m"} <= set(bad), bad  # timed out after 30 s
     assert bad["final_position_error_m"]["expected"] == {"lt": 0.0001}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import signal
 import subprocess
@@ -19,7 +20,7 @@ from common.messages import Event
 from common.session import make_config
 from rov.monitor import WALL_CLOCK_FIELDS
 from rov.runner import SERVICE_MODULES
-from tests.conftest import ROOT, TRANSIT_DEMO
+from tests.conftest import ROOT, TRANSIT_DEMO, CheckedRun
 
 pytestmark = pytest.mark.integration
 
@@ -127,8 +128,9 @@ def rov_run(out: Path, *extra: str) -> tuple[int, dict]:
     return p.returncode, summary
 
 
-def test_transit_demo_lockstep_completes_and_is_deterministic(tmp_path):
-    code1, s1 = rov_run(tmp_path / "a")
+def test_transit_demo_lockstep_completes_and_is_deterministic(tmp_path, transit_demo_check: CheckedRun):
+    # the first run is the session's shared `rov check` of transit_demo: the same mission code as `rov run`
+    code1, s1 = transit_demo_check.proc.returncode, copy.deepcopy(transit_demo_check.summary)
     code2, s2 = rov_run(tmp_path / "b", "--no-plot")  # the figures are test_plot's and the library's question
     assert code1 == 0, s1
     assert s1["completed"] is True and s1["end_state"] == "completed"

@@ -4,15 +4,12 @@ is covered by adding it to the directory."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from common.scenario import load_scenario
-from tests.conftest import ROOT
+from tests.conftest import ROOT, TRANSIT_DEMO, rov_check
 
 #: fault scenarios (issue 13) whose promise is not implemented yet by the services they exercise: they load
 #: and state their expectations (checked below) but are not run until their parts land
@@ -30,18 +27,10 @@ def test_every_library_scenario_states_its_expectations():
 
 @pytest.mark.integration
 @pytest.mark.parametrize("path", LIBRARY, ids=lambda p: p.stem)
-def test_library_scenario_meets_its_expectations(path: Path, tmp_path: Path):
-    out = tmp_path / "runs"
-    p = subprocess.run(
-        [sys.executable, "-m", "rov.cli", "check", str(path), "--out-root", str(out)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=900,
-    )
-    name = load_scenario(path).name
-    d = out / name
-    s = json.loads((d / "summary.json").read_text())
+def test_library_scenario_meets_its_expectations(path: Path, tmp_path: Path, request: pytest.FixtureRequest):
+    # transit_demo's run is the session's shared one (tests/conftest.py), judged here like any other
+    run = request.getfixturevalue("transit_demo_check") if path == TRANSIT_DEMO else rov_check(path, tmp_path / "runs")
+    p, d, s = run
     failed = [r for r in s["expectations"] if not r["passed"]]
     assert p.returncode == 0 and not failed, f"{failed}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
     rec = s["recording"]
