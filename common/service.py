@@ -141,6 +141,9 @@ class Service(ABC):
     INPUTS: ClassVar[tuple[Input, ...]] = ()
     OUTPUTS: ClassVar[tuple[Output, ...]] = ()
     QUERIES: ClassVar[tuple[Query, ...]] = ()
+    #: key templates (with {vehicle}) this service queries through ``Context.ask``: declared so the access
+    #: rules (common.security) can allow exactly these queries
+    ASKS: ClassVar[tuple[str, ...]] = ()
     #: a Verdandi tick is always an input of a peer; it comes first
     CLOCK: ClassVar[Input] = Input("clock", Clock, wait=True)
 
@@ -190,6 +193,8 @@ class ClockOwner(ABC):
     INPUTS: ClassVar[tuple[Input, ...]] = ()
     OUTPUTS: ClassVar[tuple[Output, ...]] = ()
     QUERIES: ClassVar[tuple[Query, ...]] = ()
+    #: key templates this service queries (see :attr:`Service.ASKS`)
+    ASKS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, scenario: Any, args: argparse.Namespace, ctx: Context) -> None:
         self.scenario, self.args, self.ctx = scenario, args, ctx

@@ -18,6 +18,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from pathlib import Path
 from time import perf_counter
 from typing import Any, TypeVar
 
@@ -67,6 +68,13 @@ def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str = "client") -> 
         help=f"vehicle id in key expressions rov/<vehicle>/... (env ROV_VEHICLE; default {DEFAULT_VEHICLE})",
     )
     g.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        default=os.environ.get(ZENOH_CONFIG_ENV) or None,
+        help=f"this program's identity: a client configuration from `rov secure init` (JSON5; env {ZENOH_CONFIG_ENV}); "
+        "validated at start, never ignored; --connect still overrides its endpoints",
+    )
+    g.add_argument(
         "--connect-timeout-s",
         type=timeout_or_forever,
         default=os.environ.get("ROV_CONNECT_TIMEOUT_S", "30"),  # a string: argparse validates it with `type`
@@ -87,13 +95,58 @@ RECONNECT_RETRY = '{"period_init_ms": 100, "period_max_ms": 500, "period_increas
 LINK_LEASE_MS = 1000
 
 
+#: the environment variable naming a program's zenoh configuration file (``--zenoh-config``)
+ZENOH_CONFIG_ENV = "ROV_ZENOH_CONFIG"
+#: the sections of a configuration file that the security checks read (common.security)
+_CHECKED = ("mode", "connect/endpoints", "listen/endpoints", "transport/auth/usrpwd", "transport/link/tls",
+            "access_control")  # fmt: skip
+
+
+def _pruned(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _pruned(x) for k, x in v.items() if x is not None}
+    return v
+
+
+def load_zenoh_file(path: str, identities: tuple[str, ...] = (), router: bool = False) -> tuple[zenoh.Config, str]:
+    """A configuration file loaded by zenoh itself (JSON5), then validated (common.security): a client's must
+    hold one of ``identities`` with a rule, its certificates must match their keys and be valid; a router's
+    must deny by default and name its dictionary. Returns (config, identity or "router"); raises
+    SecurityError naming the file. Never a fallback: a missing file is an error, not an unsecured session."""
+    from common.security import SecurityError, check_client, check_router
+
+    p = Path(path)
+    if not p.is_file():
+        raise SecurityError(f"{p}: zenoh configuration file not found")
+    if not os.access(p, os.R_OK):
+        raise SecurityError(f"{p}: zenoh configuration file is not readable")
+    try:
+        c = zenoh.Config.from_file(str(p))
+    except zenoh.ZError as exc:
+        raise SecurityError(f"{p}: zenoh cannot load it: {str(exc).split(' at /')[0]}") from None
+    conf: dict[str, Any] = {}
+    for k in _CHECKED:
+        head, _, tail = k.rpartition("/")
+        node = conf
+        for part in head.split("/") if head else ():
+            node = node.setdefault(part, {})
+        node[tail] = _pruned(json.loads(c.get_json(k)))
+    if router:
+        check_router(conf, p)
+        return c, "router"
+    return c, check_client(conf, p, identities)
+
+
 def make_config(
     mode: str = "client",
     connect: list[str] | None = None,
     listen: list[str] | None = None,
     connect_timeout_s: float = 30.0,
+    base: zenoh.Config | None = None,
 ) -> zenoh.Config:
-    c = zenoh.Config()
+    """Our settings (no multicast scouting, a short lease, fast reconnection, the endpoints) on ``base`` (a
+    loaded configuration file) or on zenoh's defaults."""
+    c = base if base is not None else zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("transport/link/tx/lease", str(LINK_LEASE_MS))
@@ -107,12 +160,28 @@ def make_config(
     return c
 
 
-def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+def config_from_args(args: argparse.Namespace, identities: tuple[str, ...] = ()) -> zenoh.Config:
+    """The session's configuration from the flags and environment; with ``--zenoh-config``, from that file
+    (validated for one of ``identities``; SecurityError if it is unusable), the flags' endpoints overriding."""
     connect = args.connect or _env_list("ROV_CONNECT")
     listen = args.listen or _env_list("ROV_LISTEN")
+    path = getattr(args, "zenoh_config", None)
+    base = None
+    if path:
+        from common.security import SecurityError
+
+        router = args.mode == "router"
+        if args.mode == "peer":
+            raise SecurityError(f"{path}: --mode peer with a security configuration: peers bypass the router's "
+                                "access control; run as a client")  # fmt: skip
+        base, _ = load_zenoh_file(path, identities, router=router)
+        if not connect and not router:
+            connect = json.loads(base.get_json("connect/endpoints")) or []
+        if router and not listen:
+            listen = json.loads(base.get_json("listen/endpoints")) or []
     if args.mode == "client" and not connect:
         connect = [DEFAULT_CONNECT]
-    return make_config(args.mode, connect, listen, args.connect_timeout_s)
+    return make_config(args.mode, connect, listen, args.connect_timeout_s, base)
 
 
 def setup_logging(name: str, level: str | None = None) -> logging.Logger:
@@ -176,7 +245,7 @@ class Node:
         self.install_signal_handlers()  # before anything a peer can see, e.g. our liveliness token
         watch_parent(self.stop, self.log)
         self.log.info("opening zenoh session (mode %s)", args.mode)
-        self.session = zenoh.open(config_from_args(args))
+        self.session = zenoh.open(config_from_args(args, (service,)))
         #: this session's id, attached to every publication so receivers can tell who published
         self.zid = str(self.session.info.zid())
         self._zid_bytes = self.zid.encode()
@@ -539,8 +608,12 @@ def start_node(
         sc = load_scenario(args.scenario, args.seed) if args.scenario else None
     except ScenarioError as exc:
         raise StartError(2, str(exc)) from None
+    from common.security import SecurityError
+
     try:
         node = Node(service, args, log)
+    except SecurityError as exc:
+        raise StartError(2, f"security configuration: {exc}") from None
     except zenoh.ZError as exc:
         where = ", ".join(args.connect or _env_list("ROV_CONNECT") or [DEFAULT_CONNECT])
         raise StartError(1, f"cannot open a zenoh session ({args.mode}, connect {where}): {exc}") from None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -26,7 +27,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
             return 2
     code, _ = run_mission(
         a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle, plot=not a.no_plot,
-        gui=a.gui,
+        gui=a.gui, secure=a.secure,
     )
     return code
 
@@ -63,7 +64,8 @@ def _cmd_monitor(a: argparse.Namespace) -> int:
     from rov.runner import watch_mission
 
     out = a.out or f"runs/{Path(a.scenario).stem}"
-    return watch_mission(a.scenario, out, a.connect, seed=a.seed, vehicle=a.vehicle, plot=not a.no_plot)
+    return watch_mission(a.scenario, out, a.connect, seed=a.seed, vehicle=a.vehicle, plot=not a.no_plot,
+                         zenoh_config=a.zenoh_config)  # fmt: skip
 
 
 def _wait_for_go(log: object) -> bool:
@@ -86,20 +88,80 @@ def _wait_for_go(log: object) -> bool:
     return True
 
 
+#: zenoh's own log in a secured router: warnings, and the access-control decisions, where a refusal shows as
+#: "... Username(<identity>) ... is unauthorized to Put (ingress) on <key>" (traced once per key a session
+#: declares; RUST_LOG overrides it)
+SECURE_ROUTER_LOG = "warn,zenoh::net::routing::interceptor::access_control=trace"
+
+
 def _cmd_router(a: argparse.Namespace) -> int:
+    import zenoh
+
+    from common.security import SecurityError
     from common.session import Node, setup_logging
 
     log = setup_logging("router")
+    a.mode, a.connect, a.zenoh_config = "router", a.connect or [], a.config
+    if a.config:  # validated before anything else: a bad file is an error now, never an open router
+        from common.session import load_zenoh_file
+
+        try:
+            load_zenoh_file(a.config, router=True)
+        except SecurityError as exc:
+            log.error("security configuration: %s", exc)
+            return 2
+        zenoh.init_log_from_env_or(SECURE_ROUTER_LOG)
+    else:
+        zenoh.init_log_from_env_or("error")
     if a.standby:
-        log.info("standby: waiting for SIGUSR1 to open the router on %s", ", ".join(a.listen))
+        log.info("standby: waiting for SIGUSR1 to open the router on %s", ", ".join(a.listen or ["its config's"]))
         if not _wait_for_go(log):
             return 0
-    a.mode, a.connect = "router", a.connect or []
-    node = Node("router", a, log)
-    log.info("zenoh router listening on %s", ", ".join(a.listen))
+    try:
+        node = Node("router", a, log)
+    except zenoh.ZError as exc:
+        log.error("cannot open the router: %s", exc)
+        return 1
+    log.info("zenoh router listening on %s", ", ".join(a.listen or ["its config's endpoints"]))
     node.wait()
     node.close()
     return 0
+
+
+def _cmd_secure(a: argparse.Namespace) -> int:
+    from common import security as sec
+
+    try:
+        if a.action == "init":
+            o = sec.Options(tls=a.tls or a.mtls, mtls=a.mtls, listen=a.listen or [], connect=a.connect or [],
+                            days=a.days, mount=a.mount)  # fmt: skip
+            if a.host:
+                o.hosts = tuple(a.host)
+            d = sec.init_security(a.dir, o)
+            print(f"security configuration in {d}: router {d / sec.ROUTER_CONFIG}, clients {d / sec.CLIENTS}/"
+                  f"<identity>.json5 ({', '.join(sec.IDENTITIES)})" + (", mutual TLS" if o.mtls else ", TLS" if o.tls
+                  else ", plain TCP (add --tls)"))  # fmt: skip
+            return 0
+        if a.action == "rotate":
+            sec.rotate_credential(a.dir, a.identity)
+            print(f"new password for {a.identity}; restart the router and {a.identity} to apply it")
+            return 0
+        if a.action == "rules":
+            print(sec.rules_table())
+            return 0
+        from common.session import load_zenoh_file
+
+        for line in sec.check_security(a.dir):
+            print(line)
+        # and each file as zenoh itself loads it (JSON5), exactly as the programs will
+        load_zenoh_file(str(Path(a.dir) / sec.ROUTER_CONFIG), router=True)
+        for ident in sec.IDENTITIES:
+            load_zenoh_file(str(sec.identity_config(a.dir, ident)), (ident,))
+        print("ok")
+        return 0
+    except sec.SecurityError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 def _cmd_plan(a: argparse.Namespace) -> int:
@@ -199,6 +261,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="HOST:PORT",
         help="also start the operator station (rov gui) on HOST:PORT (default 127.0.0.1:8080) and print its URL",
     )
+    r.add_argument(
+        "--secure",
+        nargs="?",
+        const="",
+        metavar="DIR",
+        help="every process on its own identity, access rules enforced by the router: a new configuration with "
+        "TLS in OUT/security, or the one in DIR (rov secure init; docs/security.md)",
+    )
     r.set_defaults(func=_cmd_run)
 
     c = sub.add_parser("check", help="run scenarios; exit 0 only if every expectation of every one holds")
@@ -229,6 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--seed", type=int, help="the seed override the system runs with, if any")
     mo.add_argument("--vehicle", default="minerva", help="vehicle id in key expressions (default minerva)")
     mo.add_argument("--no-plot", action="store_true", help="skip the figures and report.md")
+    mo.add_argument("--zenoh-config", metavar="FILE", default=os.environ.get("ROV_ZENOH_CONFIG") or None,
+                    help="the recorder identity's client configuration (env ROV_ZENOH_CONFIG)")  # fmt: skip
     mo.set_defaults(func=_cmd_monitor)
 
     ro = sub.add_parser("router", help="a zenoh router in a Python process (no zenohd needed)")
@@ -241,9 +313,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ro.add_argument("--connect", action="append", metavar="ENDPOINT", help="other routers to connect to")
     ro.add_argument("--standby", action="store_true", help="start, then wait for SIGUSR1 before listening")
+    ro.add_argument("--config", metavar="FILE", help="a router configuration from `rov secure init` (JSON5); "
+                    "--listen overrides its endpoints")  # fmt: skip
     ro.add_argument("--vehicle", default="minerva", help=argparse.SUPPRESS)
     ro.add_argument("--connect-timeout-s", type=float, default=30.0, help=argparse.SUPPRESS)
     ro.set_defaults(func=_cmd_router)
+
+    se = sub.add_parser("secure", help="security configuration: identities, rules, TLS (docs/security.md)")
+    ssub = se.add_subparsers(dest="action", required=True)
+    si = ssub.add_parser("init", help="write a new configuration into DIR (router, credentials, client configs)")
+    si.add_argument("dir", metavar="DIR")
+    si.add_argument("--tls", action="store_true", help="TLS on the router's listeners (a CA and certificates)")
+    si.add_argument("--mtls", action="store_true", help="mutual TLS: clients present certificates too (implies --tls)")
+    si.add_argument("--listen", action="append", metavar="ENDPOINT", help="router endpoint(s) (default tcp or tls "
+                    "127.0.0.1:7447)")  # fmt: skip
+    si.add_argument("--connect", action="append", metavar="ENDPOINT", help="the clients' router endpoint(s)")
+    si.add_argument("--host", action="append", metavar="NAME", help="names the router is reached by, for its "
+                    "certificate (repeatable; default localhost, 127.0.0.1, router)")  # fmt: skip
+    si.add_argument("--days", type=int, default=365, help="certificate validity (default 365)")
+    si.add_argument("--mount", metavar="PATH", help="write paths as DIR is seen by the processes (e.g. in a container)")
+    sc = ssub.add_parser("check", help="validate DIR: every file, certificate, credential and rule; exit 2 if not")
+    sc.add_argument("dir", metavar="DIR")
+    sr = ssub.add_parser("rotate", help="a new password for one identity (restart the router and it)")
+    sr.add_argument("dir", metavar="DIR")
+    sr.add_argument("identity")
+    ssub.add_parser("rules", help="print the access rules table (Markdown)")
+    se.set_defaults(func=_cmd_secure)
 
     pl = sub.add_parser("plan", help="plan a STRIPS/PDDL problem and print the plan in IPC format")
     pl.add_argument("domain", nargs="?", help="PDDL domain file")
@@ -289,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["gui"]:  # every option is the operator station's (see build_parser)
         return _cmd_gui(argparse.Namespace(args=argv[1:]))
     a = build_parser().parse_args(argv)
-    if a.command == "router" and not a.listen:
+    if a.command == "router" and not a.listen and not a.config:
         a.listen = ["tcp/127.0.0.1:7447"]
     try:
         return a.func(a)

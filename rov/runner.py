@@ -39,9 +39,10 @@ import zenoh
 
 from common.codec import DecodeError, decode
 from common.expect import describe, evaluate
-from common.messages import SERVICES, Clock, Message, key, model_for_key
+from common.messages import OPERATOR, SERVICES, Clock, Message, key, model_for_key
 from common.scenario import Scenario, ScenarioError, load_scenario
-from common.session import ALIVE, make_config
+from common.security import RECORDER, SERVICE_PACKAGES, SecurityError
+from common.session import ALIVE, load_zenoh_file, make_config
 from rov.faults import FaultPlan, RestartPolicy
 from rov.monitor import MissionMonitor
 from rov.recorder import Recorder, compare_counts, describe_os_error
@@ -64,18 +65,40 @@ POLL_S = 0.05
 #: the resolved scenario (seed override applied), stored in the log for `rov plot`
 SCENARIO_ATTACHMENT = "scenario.json"
 
-SERVICE_MODULES = {
-    "verdandi": "services.verdandi_sim",
-    "njord": "services.njord_control",
-    "frigg": "services.frigg_autonomy",
-    "vslam": "services.vslam_obstacles",
-}
+SERVICE_MODULES = dict(SERVICE_PACKAGES)
+#: `rov run --secure` without a DIR: a fresh configuration (TLS on) under the run's output directory
+SECURITY_DIR = "security"
 
 
-def free_endpoint() -> str:
+def free_endpoint(tls: bool = False) -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        return f"{'tls' if tls else 'tcp'}/127.0.0.1:{s.getsockname()[1]}"
+
+
+def prepare_security(secure: str, out: Path) -> Path:
+    """`rov run --secure [DIR]`: the configuration to run on, checked. Without DIR a fresh one with TLS in
+    ``out/security`` (new credentials each run; nothing outlives the run that could be replayed)."""
+    from common import security
+
+    if secure:
+        d = Path(secure).resolve()
+    else:
+        d = out.resolve() / SECURITY_DIR
+        shutil.rmtree(d, ignore_errors=True)
+        security.init_security(d, security.Options(tls=True))
+    security.check_security(d)
+    return d
+
+
+def _uses_tls(sec: Path) -> bool:
+    return bool(json.loads((sec / "security.json").read_text()).get("tls"))
+
+
+def _identity(sec: Path | None, ident: str) -> str | None:
+    from common.security import identity_config
+
+    return str(identity_config(sec, ident)) if sec is not None else None
 
 
 #: kept under their old names: the tests and tools that spawn children the runner's way use them
@@ -128,11 +151,15 @@ def claim_output(out: Path, stale: tuple[str, ...] = ()) -> IO[str]:
     return lock
 
 
-def _open_client(endpoint: str, timeout_s: float, alive: Callable[[], bool] | None = None) -> zenoh.Session:
+def _open_client(
+    endpoint: str, timeout_s: float, alive: Callable[[], bool] | None = None, zenoh_config: str | None = None
+) -> zenoh.Session:
     """A client session to ``endpoint``, retried until ``timeout_s``; gives up early once ``alive`` (our own
-    router's process) says the router is gone."""
+    router's process) says the router is gone. ``zenoh_config``: the recorder's identity (validated first;
+    SecurityError if unusable)."""
     deadline = time.monotonic() + timeout_s
-    config = make_config("client", [endpoint], None, 2.0)  # with make_config's fast reconnection
+    base = load_zenoh_file(zenoh_config, (RECORDER,))[0] if zenoh_config else None
+    config = make_config("client", [endpoint], None, 2.0, base)  # with make_config's fast reconnection
     while True:
         try:
             return zenoh.open(config)
@@ -327,6 +354,7 @@ def watch_mission(
     vehicle: str = "minerva",
     quiet: bool = False,
     plot: bool = True,
+    zenoh_config: str | None = None,
 ) -> int:
     """`rov monitor`: attach to a running system, follow one run, write its summary. Declares the
     liveliness token rov/<vehicle>/monitor/alive once subscribed, so Verdandi can wait for it
@@ -354,7 +382,13 @@ def watch_mission(
     signals = _Signals(monitor)
     t_start = time.monotonic()
     try:
-        session = _open_client(connect, 3600.0)
+        session = _open_client(connect, 3600.0, zenoh_config=zenoh_config)
+    except SecurityError as exc:
+        print(f"error: security configuration: {exc}", file=sys.stderr)
+        signals.restore()
+        recorder.close()
+        lock.close()
+        return 2
     except zenoh.ZError as exc:
         print(f"error: cannot reach the zenoh router at {connect}: {exc}", file=sys.stderr)
         signals.restore()
@@ -400,9 +434,12 @@ def run_mission(
     wall_timeout_s: float | None = None,
     plot: bool = True,
     gui: str | None = None,
+    secure: str | None = None,
 ) -> tuple[int, dict[str, object] | None]:
     """Run one mission; return (exit code, summary). ``gui``: also start the operator station (rov gui) on
-    this HOST:PORT; it is not supervised (no restarts) and stops with the run."""
+    this HOST:PORT; it is not supervised (no restarts) and stops with the run. ``secure``: every process on
+    its own identity through a router that denies by default (docs/security.md): "" writes a fresh
+    configuration (TLS on) into DIR/security, a path uses that configuration (checked first)."""
     say = (lambda *_a: None) if quiet else (lambda *a: print(*a, flush=True))
     try:
         scenario: Scenario = load_scenario(scenario_path, seed)
@@ -422,6 +459,14 @@ def run_mission(
     except OutputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2, None
+    sec: Path | None = None
+    if secure is not None:
+        try:
+            sec = prepare_security(secure, out)
+        except SecurityError as exc:
+            print(f"error: security configuration: {exc}", file=sys.stderr)
+            lock.close()
+            return 2, None
     monitor = MissionMonitor(scenario)
     try:
         recorder = Recorder(out / LOG_NAME, monitor_consumer(monitor, vehicle), _recording_failed("rov run"))
@@ -432,7 +477,7 @@ def run_mission(
     recorder.attach(SCENARIO_ATTACHMENT, "application/json", scenario.model_dump_json().encode())
     t_start = time.monotonic()
     monitor.wall0 = t_start
-    endpoint = connect or free_endpoint()
+    endpoint = connect or free_endpoint(tls=sec is not None and _uses_tls(sec))
     session: zenoh.Session | None = None
     gui_proc: Proc | None = None
     code = 1
@@ -442,16 +487,19 @@ def run_mission(
     sup = Supervisor(logdir, policy, FaultPlan.from_events(scenario.events), monitor.note_process_fault, say, t_start)
     try:
         if connect is None:
-            sup.start(ROUTER, [sys.executable, "-m", "rov.cli", "router", "--listen", endpoint])
-        say(f"rov run: scenario {scenario.name} (seed {scenario.seed}), router {endpoint}, output {out}")
+            router_cfg = ["--config", str(sec / "router.json5")] if sec is not None else []
+            sup.start(ROUTER, [sys.executable, "-m", "rov.cli", "router", "--listen", endpoint, *router_cfg])
+        say(f"rov run: scenario {scenario.name} (seed {scenario.seed}), router {endpoint}, output {out}"
+            + (f", secured by {sec}" if sec is not None else ""))
         # a Python router can take many seconds to start on a loaded machine; its death ends the wait at once
         router_up = (lambda: sup.managed[ROUTER].proc.popen.poll() is None) if connect is None else None
-        session = _open_client(endpoint, ROUTER_START_S if connect is None else 10.0, router_up)
+        session = _open_client(endpoint, ROUTER_START_S if connect is None else 10.0, router_up,
+                               _identity(sec, RECORDER))  # fmt: skip
         sub = attach_recorder(session, recorder)
         clock_sub = attach_clock(session, vehicle, sup.on_clock, sup.on_final_clock)
         if gui is not None:  # before the services, so the page sees the first plan
-            gui_proc = start_gui(gui, endpoint, vehicle, logdir, say)
-        for name, argv in service_commands(scenario_path, endpoint, vehicle, seed, realtime, out).items():
+            gui_proc = start_gui(gui, endpoint, vehicle, logdir, say, _identity(sec, OPERATOR))
+        for name, argv in service_commands(scenario_path, endpoint, vehicle, seed, realtime, out, sec).items():
             sup.start(name, argv)
         limit = wall_timeout_s or max(120.0, 4.0 * scenario.limits.sim_time_s / (realtime or 1.0))
         last_print = 0.0
@@ -499,6 +547,9 @@ def run_mission(
     except zenoh.ZError as exc:
         print(f"error: cannot reach the zenoh router at {endpoint}: {exc}", file=sys.stderr)
         code = 1
+    except SecurityError as exc:
+        print(f"error: security configuration: {exc}", file=sys.stderr)
+        code = 2
     except OSError as exc:  # e.g. a service's log file cannot be created
         print(f"error: rov run: {describe_os_error(exc)} ({getattr(exc, 'filename', None) or out})", file=sys.stderr)
         code = 1
@@ -515,9 +566,12 @@ def run_mission(
     return code, summary
 
 
-def start_gui(http: str, endpoint: str, vehicle: str, logdir: Path, say: Callable[..., None]) -> Proc:
+def start_gui(
+    http: str, endpoint: str, vehicle: str, logdir: Path, say: Callable[..., None], zenoh_config: str | None = None
+) -> Proc:
     """`rov run --gui`: the operator station as one more child (its output in logs/gui.log), and its URL."""
     argv = [sys.executable, "-m", "rov.gui", "--http", http, "--connect", endpoint, "--vehicle", vehicle]
+    argv += ["--zenoh-config", zenoh_config] if zenoh_config else []
     proc = spawn("gui", argv, logdir)
     host, _, port = http.rpartition(":")
     say(f"rov run: operator station on http://{host}:{port}/ (log {logdir / 'gui.log'})")
@@ -525,7 +579,8 @@ def start_gui(http: str, endpoint: str, vehicle: str, logdir: Path, say: Callabl
 
 
 def service_commands(
-    scenario_path: str, endpoint: str, vehicle: str, seed: int | None, realtime: float | None, out: Path
+    scenario_path: str, endpoint: str, vehicle: str, seed: int | None, realtime: float | None, out: Path,
+    sec: Path | None = None,
 ) -> dict[str, list[str]]:
     """Each service's command line; a restart runs the same one. Only Verdandi reads the scenario file (the
     others fetch it from its queryable); Frigg journals its mission state under ``out/frigg-state``, tagged
@@ -536,6 +591,7 @@ def service_commands(
     cmds = {}
     for name, module in SERVICE_MODULES.items():
         argv = [sys.executable, "-m", module, *seed_args, *common]
+        argv += ["--zenoh-config", str(_identity(sec, name))] if sec is not None else []
         if name == "verdandi":
             argv += ["--scenario", scenario_path, "--exit-on-finish"]
             argv += ["--realtime", repr(realtime)] if realtime else []

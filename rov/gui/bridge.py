@@ -40,7 +40,9 @@ class LiveBridge:
     def __init__(self, args: argparse.Namespace, commands: bool = True) -> None:
         self.vehicle: str = args.vehicle
         self.commands = commands
-        self.session = zenoh.open(config_from_args(args))
+        from common.security import ENGINEER
+
+        self.session = zenoh.open(config_from_args(args, (OPERATOR, ENGINEER)))  # the operator's identity
         self.zid = str(self.session.info.zid())
         self._zid_bytes = self.zid.encode()
         self._lock = threading.Lock()

@@ -89,10 +89,14 @@ def run(a: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
     else:
+        from common.security import SecurityError
         from rov.gui.bridge import LiveBridge
 
         try:
             source = LiveBridge(a, commands=not a.view_only)
+        except SecurityError as exc:
+            print(f"error: security configuration: {exc}", file=sys.stderr)
+            return 2
         except zenoh.ZError as exc:
             print(f"error: cannot open a zenoh session: {exc}", file=sys.stderr)
             return 1

@@ -76,6 +76,7 @@ class FriggService(Service):
     )
     OUTPUTS = (Output(Setpoint), Output(MissionStatus))
     QUERIES = (Query(FRIGG_GOAL_KEY, FriggGoalReply, "answer_goal", "refuse_goal", "goal request JSON"),)
+    ASKS = (NJORD_MODE_KEY,)  # _ask_njord_manual
 
     @classmethod
     def add_arguments(cls, p: argparse.ArgumentParser) -> None:
