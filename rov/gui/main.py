@@ -10,6 +10,7 @@ import os
 import socket
 import sys
 import threading
+from pathlib import Path
 
 from common.session import add_zenoh_args, setup_logging, watch_parent
 from rov.gui.state import DEADMAN_S
@@ -39,7 +40,36 @@ def add_gui_arguments(p: argparse.ArgumentParser) -> None:
         help=f"manual control is lost after this long without a keep-alive from the page (env ROV_GUI_DEADMAN_S; "
         f"default {DEADMAN_S})",
     )
+    p.add_argument(
+        "--login-token-file",
+        metavar="FILE",
+        default=os.environ.get("ROV_GUI_TOKEN_FILE") or None,
+        help="users log in with the token in FILE before the page shows or commands anything (env "
+        "ROV_GUI_TOKEN_FILE; default with --zenoh-config from `rov secure init`: its gui-token.txt)",
+    )
     add_zenoh_args(p)
+
+
+def login_token(a: argparse.Namespace) -> str | None:
+    """The station's login token: ``--login-token-file``, else the secured deployment's own (beside the
+    operator's client configuration). A secured station never opens without one. ValueError naming the file."""
+    from common.security import GUI_TOKEN, security_dir_of
+
+    path = a.login_token_file
+    if path is None and getattr(a, "zenoh_config", None):
+        d = security_dir_of(a.zenoh_config)
+        if d is None:
+            raise ValueError(f"{a.zenoh_config}: not in a `rov secure init` directory; give --login-token-file")
+        path = str(d / GUI_TOKEN)
+    if path is None:
+        return None
+    try:
+        token = Path(path).read_text().strip()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the login token: {exc.strerror or exc}") from None
+    if len(token) < 16:
+        raise ValueError(f"{path}: the login token is shorter than 16 characters")
+    return token
 
 
 def parse_http(value: str, allow_remote: bool) -> tuple[str, int]:
@@ -75,10 +105,15 @@ def run(a: argparse.Namespace) -> int:
     if not 0 < a.deadman_s <= 5:
         print(f"error: --deadman-s must be in (0, 5], got {a.deadman_s}", file=sys.stderr)
         return 2
+    try:
+        token = None if a.replay else login_token(a)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     import uvicorn
     import zenoh
 
-    from rov.gui.server import Station, create_app
+    from rov.gui.server import Auth, Station, create_app
 
     if a.replay:
         from rov.gui.replay import ReplayError, ReplaySource
@@ -100,7 +135,7 @@ def run(a: argparse.Namespace) -> int:
         except zenoh.ZError as exc:
             print(f"error: cannot open a zenoh session: {exc}", file=sys.stderr)
             return 1
-    app = create_app(Station(source, rate_hz=a.rate_hz, deadman_s=a.deadman_s))
+    app = create_app(Station(source, rate_hz=a.rate_hz, deadman_s=a.deadman_s), Auth(token))
     config = uvicorn.Config(
         app,
         host=host,
@@ -127,7 +162,8 @@ def run(a: argparse.Namespace) -> int:
         return 1
     shown = f"[{host}]" if ":" in host else host
     what = f"replay of {a.replay}" if a.replay else f"vehicle {a.vehicle}"
-    print(f"operator station: http://{shown}:{sock.getsockname()[1]}/ ({what})", flush=True)
+    print(f"operator station: http://{shown}:{sock.getsockname()[1]}/ ({what}"
+          + (", log in with the operator token" if token else "") + ")", flush=True)  # fmt: skip
     try:
         server.run(sockets=[sock])
     except SystemExit as exc:  # uvicorn gives up on a startup failure

@@ -18,14 +18,16 @@ import asyncio
 import contextlib
 import itertools
 import logging
+import secrets
 import time
+import urllib.parse
 import uuid
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any, Protocol
 
 from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from rov.gui.commands import COMMANDS, EVENT_BUTTONS, EVENT_TEMPLATES, CommandError, reply_ok
@@ -235,7 +237,50 @@ def same_origin(origin: str | None, host: str | None) -> bool:
     return host is not None and origin.split("://", 1)[-1].rstrip("/") == host
 
 
-def create_app(station: Station) -> FastAPI:
+#: the login cookie (a random session id; HttpOnly, SameSite=Strict so another site's page never sends it)
+SESSION_COOKIE = "rov_station"
+
+LOGIN_PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>rov-autonomy: log in</title>
+<link rel="stylesheet" href="/static/style.css"></head><body><main style="max-width:28em;margin:4em auto">
+<h1>Operator station</h1><p>This station is secured: give the operator token (the file gui-token.txt of the
+deployment's security configuration).</p><form method="post" action="/login">
+<input type="password" name="token" id="token" autofocus required autocomplete="current-password">
+<button type="submit" id="login">Log in</button></form>{error}</main></body></html>"""
+
+
+class Auth:
+    """The station's users prove they hold the deployment's operator token before anything is shown or sent:
+    once, on the login form (which sets a session cookie), or on each request as ``Authorization: Bearer``
+    (scripts). Without a token (the unsecured local default) everyone is let in."""
+
+    def __init__(self, token: str | None = None) -> None:
+        self.token = token
+        self._sessions: set[str] = set()
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.token)
+
+    def login(self, given: str) -> str | None:
+        """A new session id for the right token, else None."""
+        if not self.token or not secrets.compare_digest(given.strip().encode(), self.token.encode()):
+            return None
+        sid = secrets.token_urlsafe(24)
+        self._sessions.add(sid)
+        return sid
+
+    def allowed(self, headers: Any, cookies: dict[str, str]) -> bool:
+        if not self.enabled:
+            return True
+        bearer = headers.get("authorization", "")
+        if bearer.lower().startswith("bearer ") and secrets.compare_digest(bearer[7:].strip().encode(),
+                                                                            str(self.token).encode()):  # fmt: skip
+            return True
+        return cookies.get(SESSION_COOKIE, "") in self._sessions
+
+
+def create_app(station: Station, auth: Auth | None = None) -> FastAPI:
+    auth = auth or Auth()
     @contextlib.asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         async def pump() -> None:
@@ -268,6 +313,32 @@ def create_app(station: Station) -> FastAPI:
     app = FastAPI(title="rov-autonomy operator station", lifespan=lifespan)
     app.state.station = station
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.middleware("http")
+    async def require_login(request: Request, call_next: Any) -> Any:
+        path = request.url.path
+        public = path == "/login" or path.startswith("/static/")
+        if not public and not auth.allowed(request.headers, request.cookies):
+            if path == "/":
+                return RedirectResponse("/login", status_code=303)
+            return JSONResponse({"detail": "log in first (/login) or send Authorization: Bearer <token>",
+                                 "sent": False}, status_code=401)  # fmt: skip
+        return await call_next(request)
+
+    @app.get("/login")
+    async def login_form() -> HTMLResponse:
+        return HTMLResponse(LOGIN_PAGE.format(error=""), headers={"Cache-Control": "no-store"})
+
+    @app.post("/login")
+    async def login(request: Request) -> Response:
+        form = urllib.parse.parse_qs((await request.body()).decode(errors="replace"))
+        sid = auth.login((form.get("token") or [""])[0])
+        if sid is None:
+            log.warning("operator station: a failed login from %s", request.client.host if request.client else "?")
+            return HTMLResponse(LOGIN_PAGE.format(error='<p id="login-error">Wrong token.</p>'), status_code=401)
+        r = RedirectResponse("/", status_code=303)
+        r.set_cookie(SESSION_COOKIE, sid, httponly=True, samesite="strict")
+        return r
 
     @app.get("/")
     async def index() -> FileResponse:
@@ -313,6 +384,9 @@ def create_app(station: Station) -> FastAPI:
     async def ws_endpoint(ws: WebSocket) -> None:
         if not same_origin(ws.headers.get("origin"), ws.headers.get("host")):
             await ws.close(code=1008)  # a page of another site: browsers allow cross-site WebSockets
+            return
+        if not auth.allowed(ws.headers, ws.cookies):
+            await ws.close(code=1008)  # not logged in
             return
         await ws.accept()
         client = uuid.uuid4().hex

@@ -215,3 +215,27 @@ def _reply(ws: Any, kind: str = "manual_reply") -> dict[str, Any]:
         if m["type"] == kind:
             return m
     pytest.fail(f"no {kind}")
+
+
+def test_a_secured_station_shows_and_commands_nothing_before_login():
+    from rov.gui.server import SESSION_COOKIE, Auth
+
+    src = FakeSource(reply={"ok": True, "mode": "manual", "message": "switching to manual"})
+    token = "t" * 32
+    with TestClient(create_app(Station(src, rate_hz=20.0), Auth(token))) as c:
+        r = c.get("/", follow_redirects=False)
+        assert r.status_code == 303 and r.headers["location"] == "/login"
+        assert c.post("/api/mode", json={"mode": "manual"}).status_code == 401
+        assert c.get("/api/state").status_code == 401
+        with pytest.raises(WebSocketDisconnect), c.websocket_connect("/ws") as ws:
+            ws.receive_json()
+        assert src.queries == []
+        bad = c.post("/login", data={"token": "wrong"}, follow_redirects=False)
+        assert bad.status_code == 401 and SESSION_COOKIE not in c.cookies
+        ok = c.post("/login", data={"token": token}, follow_redirects=False)
+        assert ok.status_code == 303 and c.cookies.get(SESSION_COOKIE)
+        assert c.get("/").status_code == 200
+        assert c.post("/api/mode", json={"mode": "manual"}).status_code == 200
+        assert len(src.queries) == 1
+    with TestClient(create_app(Station(FakeSource(), rate_hz=20.0), Auth(token))) as c:  # a script: the bearer
+        assert c.get("/api/state", headers={"Authorization": f"Bearer {token}"}).status_code == 200
