@@ -281,6 +281,12 @@ def _cert(
     return b.sign(issuer_key, hashes.SHA256())
 
 
+def _sha256() -> Any:
+    from cryptography.hazmat.primitives import hashes
+
+    return hashes.SHA256()
+
+
 def _write_cert(path: Path, cert: Any) -> None:
     from cryptography.hazmat.primitives import serialization
 
