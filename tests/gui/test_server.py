@@ -239,3 +239,18 @@ def test_a_secured_station_shows_and_commands_nothing_before_login():
         assert len(src.queries) == 1
     with TestClient(create_app(Station(FakeSource(), rate_hz=20.0), Auth(token))) as c:  # a script: the bearer
         assert c.get("/api/state", headers={"Authorization": f"Bearer {token}"}).status_code == 200
+
+
+def test_a_secured_station_takes_its_deployments_token_and_never_opens_without_one(tmp_path):
+    import argparse
+
+    from common import security as sec
+    from rov.gui.main import login_token
+
+    d = sec.init_security(tmp_path / "conf", sec.Options())
+    a = argparse.Namespace(login_token_file=None, zenoh_config=str(sec.identity_config(d, sec.OPERATOR)))
+    assert login_token(a) == (d / sec.GUI_TOKEN).read_text().strip()
+    (d / sec.GUI_TOKEN).unlink()
+    with pytest.raises(ValueError, match=r"gui-token\.txt"):
+        login_token(a)
+    assert login_token(argparse.Namespace(login_token_file=None, zenoh_config=None)) is None  # unsecured: no login
