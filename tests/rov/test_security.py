@@ -5,6 +5,7 @@ One configuration and one router for the module."""
 
 from __future__ import annotations
 
+import copy
 import json
 import re
 import subprocess
@@ -22,7 +23,7 @@ from common.messages import GroundTruth, Setpoint, ThrusterCommand, key
 from common.session import load_zenoh_file, make_config
 from rov.monitor import WALL_CLOCK_FIELDS
 from rov.runner import free_endpoint
-from tests.conftest import ROOT, TRANSIT_DEMO
+from tests.conftest import ROOT, TRANSIT_DEMO, CheckedRun
 
 pytestmark = pytest.mark.integration
 V = "minerva"
@@ -181,7 +182,9 @@ def _rov_run(out: Path, *extra: str) -> tuple[int, dict]:
     return p.returncode, json.loads((out / "summary.json").read_text())
 
 
-def test_a_mission_on_identities_under_mtls_ends_as_unsecured_while_the_operator_forges_thrusters(dep, tmp_path):
+def test_a_mission_on_identities_under_mtls_ends_as_unsecured_while_the_operator_forges_thrusters(
+    dep, tmp_path, transit_demo_check: CheckedRun
+):
     stop = threading.Event()
     forged = [0]
 
@@ -204,7 +207,7 @@ def test_a_mission_on_identities_under_mtls_ends_as_unsecured_while_the_operator
     finally:
         stop.set()
         t.join(5)
-    code_u, plain = _rov_run(tmp_path / "plain")
+    code_u, plain = transit_demo_check.proc.returncode, copy.deepcopy(transit_demo_check.summary)  # unsecured
     assert forged[0] > 50
     assert code_s == code_u == 0 and secured["completed"], secured
     for f in WALL_CLOCK_FIELDS:
