@@ -15,6 +15,13 @@ from it, so the run would go blind) nor leave an unreadable file. The writer cut
 :data:`CHUNK_BYTES` or :data:`FLUSH_S`) and remembers where each complete one ends; on a failure it cuts the
 file back to the last such end, closes it with a footer (a reader then scans it linearly), records the error,
 tells ``on_error`` at once and goes on feeding the consumer without writing.
+
+An optional ``derive`` (rov/foxglove.py's converter: the run in Foxglove's well-known schemas) is fed each
+attachment and each decoded sample after it is written, and its messages go on channels of their own
+(topics starting with ``/``, metadata ``derived``), so the log opens in Foxglove's 3D panel with no set-up.
+They are not samples: they are not counted in ``recorded`` (the recording check compares those with what
+the services published) and :func:`read_log` skips them. A converter that raises on some input is counted in
+``derive_errors`` and logged once; the recording goes on.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import logging
 import math
 import queue
 import threading
@@ -30,7 +38,7 @@ from collections import Counter, deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import msgpack
 import orjson
@@ -44,6 +52,27 @@ from common.messages import Message, model_for_key
 
 #: consumer(key, decoded message or None if it did not decode, monotonic receive time)
 Consumer = Callable[[str, Message | None, float], None]
+#: what a deriver returns: (channel topic, schema name, log time ns, JSON-able message)
+Derived = tuple[str, str, int, Any]
+#: channel metadata key of derived channels (its value names the deriver)
+DERIVED = "derived"
+
+log = logging.getLogger(__name__)
+
+
+class Derive(Protocol):
+    """Messages computed from the recorded ones (rov.foxglove.FoxgloveConverter). Called on the writer
+    thread only, in log order; it must not keep or change the dicts it is given."""
+
+    #: the ``derived`` metadata of its channels
+    name: str
+    #: its schemas (jsonschema) by name
+    schemas: dict[str, dict[str, Any]]
+
+    def attachment(self, name: str, data: bytes, log_time_ns: int) -> list[Derived]: ...
+
+    def feed(self, topic: str, log_time_ns: int, obj: dict[str, Any]) -> list[Derived]: ...
+
 
 #: a chunk is written after this many bytes of message data, or when a sample arrives FLUSH_S after the last
 #: write: at most that much is lost to a full disk or a crash
@@ -171,7 +200,11 @@ class Recorder:
     once, at once, if the log cannot be written (from the writer thread, or from :meth:`close`)."""
 
     def __init__(
-        self, path: str | Path, consumer: Consumer | None = None, on_error: Callable[[str], None] | None = None
+        self,
+        path: str | Path,
+        consumer: Consumer | None = None,
+        on_error: Callable[[str], None] | None = None,
+        derive: Derive | None = None,
     ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -200,6 +233,13 @@ class Recorder:
         self.recorded: Counter[str] = Counter()
         self.undecodable: Counter[str] = Counter()
         self.consumer_errors = 0
+        self._derive = derive
+        self._derived_channels: dict[str, int] = {}
+        self._derived_seq = 0
+        #: messages written per derived channel
+        self.derived: Counter[str] = Counter()
+        #: samples (or attachments) on which the deriver raised; their source is recorded all the same
+        self.derive_errors = 0
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
         self._closed = False
@@ -249,6 +289,8 @@ class Recorder:
                 "undecodable": dict(sorted(self.undecodable.items())),
                 "error": self.error,
                 "lost": dict(sorted((k, n) for k, n in self.lost.items() if n)),
+                "derived": dict(sorted(self.derived.items())),
+                "derive_errors": self.derive_errors,
             }
 
     # ------------------------------------------------------------ failure
@@ -331,7 +373,41 @@ class Recorder:
         self._commit()  # the messages before it, so the commit after it covers them too
         now = time.time_ns()
         self._writer.add_attachment(now, now, a.name, a.media_type, a.data)
+        if self._derive is not None:
+            try:
+                rows = [(c, sn, ns, to_json(m)) for c, sn, ns, m in self._derive.attachment(a.name, a.data, now)]
+            except Exception:
+                rows = self._derive_failed(a.name)
+            self._write_derived(rows)
         self._commit()
+
+    def _derive_failed(self, what: str) -> list[tuple[str, str, int, bytes]]:
+        """The deriver (or serialising its output) raised: its bugs, or input it does not expect, cost its
+        own output only, never the recording. Counted; logged the first time."""
+        self.derive_errors += 1
+        if self.derive_errors == 1:
+            name = self._derive.name if self._derive is not None else "derived"
+            log.warning("the %s channels skip %s (said once only)", name, what, exc_info=True)
+        return []
+
+    def _derived_channel(self, topic: str, schema_name: str) -> int:
+        ch = self._derived_channels.get(topic)
+        if ch is None:
+            assert self._derive is not None
+            sid = self._schemas.get(schema_name)
+            if sid is None:
+                data = json.dumps(self._derive.schemas[schema_name]).encode()
+                sid = self._schemas[schema_name] = self._writer.register_schema(schema_name, "jsonschema", data)
+            ch = self._writer.register_channel(topic, "json", sid, {DERIVED: self._derive.name})
+            self._derived_channels[topic] = ch
+        return ch
+
+    def _write_derived(self, rows: list[tuple[str, str, int, bytes]]) -> None:
+        for topic, schema_name, ns, data in rows:
+            self._derived_seq += 1
+            self._writer.add_message(self._derived_channel(topic, schema_name), ns, data, ns, self._derived_seq)
+            self.derived[topic] += 1
+            self._chunk_bytes += len(data)
 
     def _write_message(self, s: Sample, got: tuple[type[Message], Message, Any] | None, seq: int) -> None:
         if got is None:
@@ -367,6 +443,14 @@ class Recorder:
             if self.error is None:
                 try:
                     self._write_message(s, got, seq)
+                    if self._derive is not None and got is not None:
+                        try:  # most samples give nothing: no list built for them
+                            out = self._derive.feed(s.key, s.log_time_ns, got[2])
+                            rows = [(c, sn, ns, to_json(m)) for c, sn, ns, m in out] if out else []
+                        except Exception:
+                            rows = self._derive_failed(s.key)
+                        if rows:
+                            self._write_derived(rows)
                 except Exception as exc:  # disk full, file too large, or a bug: loudly, never silently
                     self._fail(exc)
             else:
@@ -407,8 +491,9 @@ def read_attachment(path: str | Path, name: str) -> bytes | None:
 
 
 def read_log(path: str | Path, topics: set[str] | None = None) -> Iterator[tuple[str, int, Any]]:
-    """(topic, log time ns, decoded JSON) of every JSON message in an MCAP log, in log-time order;
-    ``topics`` filters by the key's last two chunks (e.g. {"verdandi/truth", "njord/nav"})."""
+    """(topic, log time ns, decoded JSON) of every recorded JSON message in an MCAP log (not the derived
+    channels), in log-time order; ``topics`` filters by the key's last two chunks (e.g. {"verdandi/truth",
+    "njord/nav"})."""
     # In file order, then one stable sort by log time: the reader's own log-time ordering merges with a
     # heap whose comparisons are Python calls, most of the cost of reading a long run back.
     keep: dict[int, bool] = {}
@@ -418,8 +503,10 @@ def read_log(path: str | Path, topics: set[str] | None = None) -> Iterator[tuple
         for _schema, channel, message in reader.iter_messages(log_time_order=False):
             wanted = keep.get(channel.id)
             if wanted is None:
-                wanted = keep[channel.id] = channel.message_encoding == "json" and (
-                    topics is None or "/".join(channel.topic.split("/")[-2:]) in topics
+                wanted = keep[channel.id] = (
+                    channel.message_encoding == "json"
+                    and DERIVED not in channel.metadata
+                    and (topics is None or "/".join(channel.topic.split("/")[-2:]) in topics)
                 )
             if wanted:
                 rows.append((message.log_time, channel.topic, message.data))

@@ -43,6 +43,7 @@ from common.messages import SERVICES, Clock, Message, key, model_for_key
 from common.scenario import Scenario, ScenarioError, load_scenario
 from common.session import ALIVE, make_config
 from rov.faults import FaultPlan, RestartPolicy
+from rov.foxglove import SCENARIO_ATTACHMENT, FoxgloveConverter  # the attachment the converter reads
 from rov.monitor import MissionMonitor
 from rov.recorder import Recorder, compare_counts, describe_os_error
 from rov.supervisor import ROUTER, Proc, Supervisor, spawn, stop_procs
@@ -61,9 +62,6 @@ FRIGG_STATE = "frigg-state"
 ROUTER_START_S = 60.0
 #: the main loop's period: how soon an exit is noticed and a due restart or SIGCONT happens
 POLL_S = 0.05
-#: the resolved scenario (seed override applied), stored in the log for `rov plot`
-SCENARIO_ATTACHMENT = "scenario.json"
-
 SERVICE_MODULES = {
     "verdandi": "services.verdandi_sim",
     "njord": "services.njord_control",
@@ -345,7 +343,12 @@ def watch_mission(
         return 2
     monitor = MissionMonitor(scenario)
     try:
-        recorder = Recorder(out / LOG_NAME, monitor_consumer(monitor, vehicle), _recording_failed("rov monitor"))
+        recorder = Recorder(
+            out / LOG_NAME,
+            monitor_consumer(monitor, vehicle),
+            _recording_failed("rov monitor"),
+            derive=FoxgloveConverter(vehicle),  # the log opens in Foxglove's 3D panel as it is
+        )
     except OSError as exc:
         print(f"error: cannot write {out / LOG_NAME}: {describe_os_error(exc)}", file=sys.stderr)
         lock.close()
@@ -424,7 +427,12 @@ def run_mission(
         return 2, None
     monitor = MissionMonitor(scenario)
     try:
-        recorder = Recorder(out / LOG_NAME, monitor_consumer(monitor, vehicle), _recording_failed("rov run"))
+        recorder = Recorder(
+            out / LOG_NAME,
+            monitor_consumer(monitor, vehicle),
+            _recording_failed("rov run"),
+            derive=FoxgloveConverter(vehicle),  # the log opens in Foxglove's 3D panel as it is
+        )
     except OSError as exc:
         print(f"error: cannot write {out / LOG_NAME}: {describe_os_error(exc)}", file=sys.stderr)
         lock.close()

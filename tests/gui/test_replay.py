@@ -10,10 +10,12 @@ import pytest
 from fastapi.testclient import TestClient
 
 from common.codec import encode
-from common.messages import Clock, Event, GroundTruth, MissionStatus
+from common.messages import Clock, Event, MissionStatus
+from rov.foxglove import FoxgloveConverter
 from rov.gui.replay import ReplayError, ReplaySource
 from rov.gui.server import Station, create_app
 from rov.recorder import Recorder
+from tests.gui.conftest import write_truth_log
 
 
 class FakeClock:
@@ -24,60 +26,41 @@ class FakeClock:
         return self.t
 
 
-def write_log(path: Path, steps: int = 100) -> None:
-    rec = Recorder(path)
-    rec.attach(
-        "scenario.json",
-        "application/json",
-        b'{"name": "r", "vehicle": {"start": {"north": 100.0, "east": 200.0}}, "mission": {}, "world": {}}',
+SCENARIO = {"name": "r", "vehicle": {"start": {"north": 100.0, "east": 200.0}}, "mission": {}, "world": {}}
+
+
+def status_clock_events(rec: Recorder, k: int) -> None:
+    t = k * 0.1
+    rec.submit(
+        "rov/minerva/frigg/status",
+        encode(
+            MissionStatus(
+                step=k,
+                t_s=t,
+                state="running",
+                action="Transit" if k >= 50 else "Descent",
+                layer="deliberative",
+                plan=["Descent", "Transit"],
+                plan_index=int(k >= 50),
+                north=0,
+                east=0,
+                depth=0,
+            )
+        ),
     )
-    for k in range(steps):
-        t = k * 0.1
-        rec.submit(
-            "rov/minerva/verdandi/truth",
-            encode(
-                GroundTruth(
-                    step=k,
-                    t_s=t,
-                    north=100.0 + k * 0.1,
-                    east=200.0,
-                    depth=10.0,
-                    heading=0.0,
-                    u=1.0,
-                    v=0.0,
-                    w=0.0,
-                    r=0.0,
-                    speed=1.0,
-                    altitude=20.0,
-                    thrust=[0.0] * 5,
-                )
-            ),
-        )
-        rec.submit(
-            "rov/minerva/frigg/status",
-            encode(
-                MissionStatus(
-                    step=k,
-                    t_s=t,
-                    state="running",
-                    action="Transit" if k >= 50 else "Descent",
-                    layer="deliberative",
-                    plan=["Descent", "Transit"],
-                    plan_index=int(k >= 50),
-                    north=0,
-                    east=0,
-                    depth=0,
-                )
-            ),
-        )
-        rec.submit("rov/minerva/verdandi/clock", encode(Clock(step=k, t_s=t, dt_s=0.1, lockstep=True)))
-        if k % 25 == 0:
-            rec.submit("rov/minerva/frigg/events", encode(Event(source="frigg", kind=f"e{k}", t_s=t)))
-    rec.close()
+    rec.submit("rov/minerva/verdandi/clock", encode(Clock(step=k, t_s=t, dt_s=0.1, lockstep=True)))
+    if k % 25 == 0:
+        rec.submit("rov/minerva/frigg/events", encode(Event(source="frigg", kind=f"e{k}", t_s=t)))
 
 
-def test_replay_plays_seeks_and_rebuilds_the_track(tmp_path):
-    write_log(tmp_path / "mission.mcap")
+def write_log(path: Path, steps: int = 100, derive: FoxgloveConverter | None = None) -> None:
+    write_truth_log(path, SCENARIO, steps, each_step=status_clock_events, derive=derive)
+
+
+@pytest.mark.parametrize("derived", [False, True], ids=["old-log", "with-foxglove-channels"])
+def test_replay_plays_seeks_and_rebuilds_the_track(tmp_path, derived):
+    # a log written now carries the Foxglove channels too: the replay must not mistake them for samples
+    write_log(tmp_path / "mission.mcap", derive=FoxgloveConverter() if derived else None)
     clock = FakeClock()
     src = ReplaySource(tmp_path, clock=clock)  # a run directory is enough
     assert (src.t0, src.t_end) == (0.0, pytest.approx(9.9))
