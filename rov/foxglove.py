@@ -13,8 +13,8 @@ recorded ``rov/**`` keys):
 - ``/tf`` ``foxglove.FrameTransform`` world -> rov, from the true pose, every GroundTruth step;
 - ``/rov/pose`` ``foxglove.PoseInFrame`` the true pose, ``/rov/estimate`` Njord's estimate, every step;
 - ``/rov/track`` ``foxglove.PosesInFrame`` the track so far (every :data:`TRACK_EVERY_S` of sim time, a
-  point per :data:`TRACK_STEP_M`, at most :data:`TRACK_MAX_POSES`: then every other point is dropped and the
-  step doubles, so a long run's track messages stay small);
+  point per :data:`TRACK_STEP_M` and the vehicle's pose, at most :data:`TRACK_MAX_POSES`: then every other
+  point is dropped and the step doubles, so a long run's track messages stay small);
 - ``/rov/path`` ``foxglove.PosesInFrame`` each A* path Frigg planned (its ``plan`` events of layer path);
 - ``/scene`` ``foxglove.SceneUpdate`` the whole scene, each time it changes: the scenario's obstacles
   (cylinders) with their safety circles (R = d/2 + 2 m, translucent), the dock, the end and operation site,
@@ -203,8 +203,9 @@ class FoxgloveConverter:
         t = float(m["t_s"])
         if t - self._last_track_t >= TRACK_EVERY_S:
             self._last_track_t = t
+            poses = [*self._track] if self._track[-1] is p else [*self._track, p]  # up to the vehicle
             out.append(("/rov/track", "foxglove.PosesInFrame", ns,
-                        {"timestamp": ts, "frame_id": "world", "poses": list(self._track)}))  # fmt: skip
+                        {"timestamp": ts, "frame_id": "world", "poses": poses}))  # fmt: skip
         return out
 
     def _nav(self, ns: int, m: dict[str, Any]) -> list[Derived]:
