@@ -11,7 +11,8 @@ Channels (topic names start with ``/``, Foxglove's convention, which also keeps 
 recorded ``rov/**`` keys):
 
 - ``/tf`` ``foxglove.FrameTransform`` world -> rov, from the true pose, every GroundTruth step;
-- ``/rov/pose`` ``foxglove.PoseInFrame`` the true pose, ``/rov/estimate`` Njord's estimate, every step;
+- ``/rov/pose`` ``foxglove.PoseInFrame`` the true pose, every step; ``/rov/estimate`` Njord's estimate,
+  every :data:`ESTIMATE_EVERY_S` of sim time;
 - ``/rov/track`` ``foxglove.PosesInFrame`` the track so far (every :data:`TRACK_EVERY_S` of sim time, a
   point per :data:`TRACK_STEP_M` and the vehicle's pose, at most :data:`TRACK_MAX_POSES`: then every other
   point is dropped and the step doubles, so a long run's track messages stay small);
@@ -39,6 +40,9 @@ SAFETY_MARGIN_M = 2.0
 TRACK_EVERY_S = 5.0
 TRACK_STEP_M = 0.5
 TRACK_MAX_POSES = 400
+#: the estimate's rate (sim time): the 3D panel's arrow needs no more, and every message costs the recorder
+#: thread (the estimate's full rate is on njord/nav, for the plot panel)
+ESTIMATE_EVERY_S = 0.5
 #: two detections closer than this (m) are the same obstacle
 SAME_OBSTACLE_M = 1.0
 #: the attachment the runner stores the scenario in (rov/runner.py)
@@ -85,6 +89,8 @@ CHANNELS = {
     "/rov/path": "foxglove.PosesInFrame",
     "/scene": "foxglove.SceneUpdate",
 }
+#: sim times are sums of float steps: 1.5000000000000002 s after 1 s is half a second
+_EPS_S = 1e-6
 _UNIT = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
 _POINT = re.compile(r"\((-?[\d.]+),\s*(-?[\d.]+)\)")
 
@@ -134,6 +140,7 @@ class FoxgloveConverter:
         self._track: list[dict[str, Any]] = []
         self._track_step = TRACK_STEP_M
         self._last_track_t = -math.inf
+        self._last_estimate_t = -math.inf
 
     # ------------------------------------------------------------------ input
     def attachment(self, name: str, data: bytes, log_time_ns: int) -> list[Derived]:
@@ -201,7 +208,7 @@ class FoxgloveConverter:
                     keep.append(p)
                 self._track, self._track_step = keep, self._track_step * 2
         t = float(m["t_s"])
-        if t - self._last_track_t >= TRACK_EVERY_S:
+        if t - self._last_track_t >= TRACK_EVERY_S - _EPS_S or t < self._last_track_t:  # a restarted Verdandi: anew
             self._last_track_t = t
             poses = [*self._track] if self._track[-1] is p else [*self._track, p]  # up to the vehicle
             out.append(("/rov/track", "foxglove.PosesInFrame", ns,
@@ -209,6 +216,10 @@ class FoxgloveConverter:
         return out
 
     def _nav(self, ns: int, m: dict[str, Any]) -> list[Derived]:
+        t = float(m["t_s"])
+        if t - self._last_estimate_t < ESTIMATE_EVERY_S - _EPS_S and t >= self._last_estimate_t:  # a restart goes back
+            return []
+        self._last_estimate_t = t
         return [("/rov/estimate", "foxglove.PoseInFrame", ns, {"timestamp": stamp(ns), "frame_id": "world",
                                                                "pose": self.pose(m)})]  # fmt: skip
 

@@ -117,3 +117,12 @@ def test_other_topics_and_vehicles_give_nothing():
     assert c.feed("rov/other/verdandi/truth", 1, truth(0.1, 1.0)) == []
     assert c.attachment("notes.txt", b"not json", 1) == []
     assert path_points("(1.5,-2.0) (3,4)") == [(1.5, -2.0), (3.0, 4.0)]
+
+
+def test_the_estimate_comes_every_half_second_of_sim_time():
+    c = started()
+    got = []
+    for k in range(21):  # 2 s at 0.1 s
+        got += [(ns, m) for ch, _s, ns, m in c.feed("rov/minerva/njord/nav", k, truth(k * 0.1, 10.0 + k)) if ch]
+    assert [ns for ns, _ in got] == [0, 5, 10, 15, 20]
+    assert got[1][1]["pose"]["position"] == {"x": 0.0, "y": 5.0, "z": -7.5}

@@ -157,7 +157,7 @@ def test_the_log_carries_the_foxglove_channels_written_live(tmp_path):
     path = tmp_path / "mission.mcap"
     stats = record_stream(path, FoxgloveConverter())
     assert stats["derive_errors"] == 0
-    assert stats["derived"] == {"/rov/estimate": 120, "/rov/path": 1, "/rov/pose": 120, "/rov/track": 3,
+    assert stats["derived"] == {"/rov/estimate": 24, "/rov/path": 1, "/rov/pose": 120, "/rov/track": 3,
                                 "/scene": 3, "/tf": 120}  # fmt: skip
     assert not any(k.startswith("/") for k in stats["recorded"])  # not samples
 
