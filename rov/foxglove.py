@@ -45,7 +45,8 @@ TRACK_MAX_POSES = 400
 ESTIMATE_EVERY_S = 0.5
 #: two detections closer than this (m) are the same obstacle
 SAME_OBSTACLE_M = 1.0
-#: the attachment the runner stores the scenario in (rov/runner.py)
+#: the attachment the runner stores the resolved scenario in (seed override applied), for `rov plot`, the
+#: replay and the static scene here
 SCENARIO_ATTACHMENT = "scenario.json"
 
 #: (channel, schema name, log time ns, message)

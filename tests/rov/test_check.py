@@ -1,5 +1,6 @@
 """`rov check` through a real router on transit_demo: expectations judged, the log lossless (published =
-recorded on every topic), figures and report written; and the verdict logic on its own."""
+recorded on every topic) and carrying the Foxglove channels, figures and report written; and the verdict
+logic on its own."""
 
 from __future__ import annotations
 
@@ -8,8 +9,11 @@ import subprocess
 import sys
 
 import pytest
+from mcap.reader import make_reader
 
 import rov.runner as runner
+from rov.foxglove import CHANNELS
+from rov.recorder import read_log
 from tests.conftest import ROOT, TRANSIT_DEMO
 
 
@@ -43,8 +47,24 @@ def test_rov_check_on_transit_demo_and_a_failing_copy(tmp_path):
         assert t["published"] == t["recorded"] > 0, topic
     assert rec["samples"] == sum(t["recorded"] for t in rec["topics"].values())
     assert rec["topics"]["rov/minerva/verdandi/clock"]["recorded"] == s["messages"]["rov/minerva/verdandi/clock"]
+    assert not any(k.startswith("/") for k in rec["topics"])  # the Foxglove channels are not samples
     d = out / "transit_demo"
     assert (d / "mission.mcap").stat().st_size > 10_000
+    # the log opens in Foxglove as it is: the recorder wrote its channels live, one per truth step
+    derived: dict[str, list[bytes]] = {}
+    with open(d / "mission.mcap", "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            if channel.metadata.get("derived") == "foxglove":
+                assert schema.name == CHANNELS[channel.topic] and channel.message_encoding == "json"
+                derived.setdefault(channel.topic, []).append(message.data)
+    truth = rec["topics"]["rov/minerva/verdandi/truth"]["recorded"]
+    assert len(derived["/tf"]) == len(derived["/rov/pose"]) == truth
+    ((_, _, first), *_) = read_log(d / "mission.mcap", {"verdandi/truth"})
+    pose0 = json.loads(derived["/rov/pose"][0])["pose"]["position"]
+    assert pose0 == pytest.approx({"x": 0.0, "y": 0.0, "z": -first["depth"]}, abs=0.05)  # world: from the start
+    assert json.loads(derived["/tf"][0])["child_frame_id"] == "rov"
+    scene = json.loads(derived["/scene"][0])
+    assert {"end", "operation_site", "vessel"} <= {e["id"] for e in scene["entities"]}
     for f in ("trajectory_ne.png", "trajectory_3d.png", "states.png"):
         assert (d / f).read_bytes()[:4] == b"\x89PNG", f
     report = (d / "report.md").read_text()
