@@ -193,6 +193,7 @@ class _Commit:
     end: int
     recorded: dict[str, int]
     undecodable: dict[str, int]
+    derived: dict[str, int]
 
 
 class Recorder:
@@ -216,7 +217,7 @@ class Recorder:
         except BaseException:
             self._sink.close()
             raise
-        self._base = _Commit(self._sink.end, {}, {})
+        self._base = _Commit(self._sink.end, {}, {}, {})
         self._commits: deque[_Commit] = deque(maxlen=4)
         self._chunk_bytes = 0
         self._last_write = time.monotonic()
@@ -299,7 +300,9 @@ class Recorder:
         self._writer.flush()
         self._chunk_bytes, self._last_write = 0, time.monotonic()
         with self._cond:
-            self._commits.append(_Commit(self._sink.end, dict(self.recorded), dict(self.undecodable)))
+            self._commits.append(
+                _Commit(self._sink.end, dict(self.recorded), dict(self.undecodable), dict(self.derived))
+            )
 
     def _salvage(self) -> tuple[_Commit, bool]:
         """Cut the file back to the newest complete state that still leaves room for the closing tail;
@@ -331,6 +334,7 @@ class Recorder:
                 self.lost[k] += got - kept.recorded.get(k, 0)
             self.recorded = Counter(kept.recorded)
             self.undecodable = Counter(kept.undecodable)
+            self.derived = Counter(kept.derived)
             self._cond.notify_all()
         if self._on_error is not None:
             with contextlib.suppress(Exception):  # the warning must not stop the writer thread either
