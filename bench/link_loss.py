@@ -23,6 +23,7 @@ whether Verdandi's alarms of the outage ever reached the shore.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import re
@@ -123,8 +124,7 @@ def analyse(out: Path, t_down: float, t_up: float, verdandi_code: int, realtime:
         "esc_cleared_after_link_up_s": first(ev_sub, "alarm_cleared", "esc_watchdog", t_up),
         "peer_back_after_link_up_s": first(ev_sub, "alarm_cleared", "peer_lost", t_up),
         "moving_again_after_link_up_s": next((round(w - t_up, 2) for w, m in after if m["speed"] > 0.05), None),
-        "shore_truth_gap_s": round(max((b - a for a, b in zip(shore_truth, shore_truth[1:], strict=False)),
-                                       default=0.0), 2),  # fmt: skip
+        "shore_truth_gap_s": round(max((b - a for a, b in itertools.pairwise(shore_truth)), default=0.0), 2),
         "subsea_alarms": edges(ev_sub, t_down),
         "shore_alarms": edges(ev_shore, t_down),
         "completed": summary["completed"],

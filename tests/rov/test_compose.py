@@ -71,8 +71,9 @@ def _has_main(module: str) -> bool:
         return False
 
 
-def check_command(name: str, cmd: Any, repo: Path = REPO) -> tuple[list[str], Any]:
-    """Problems with one service's command, and its parsed arguments (None if it does not parse)."""
+def check_command(name: str, cmd: Any, repo: Path = REPO, endpoint: str = ROUTER_ENDPOINT) -> tuple[list[str], Any]:
+    """Problems with one service's command (it must connect to ``endpoint``, its site's router), and its parsed
+    arguments (None if it does not parse)."""
     try:
         argv = command_list(cmd)
     except TypeError as exc:
@@ -98,8 +99,8 @@ def check_command(name: str, cmd: Any, repo: Path = REPO) -> tuple[list[str], An
     except SystemExit as exc:
         why = err.getvalue().strip() or str(exc)
         return [*problems, f"{name}: arguments {args!r} do not parse: {why}"], None
-    if ROUTER_ENDPOINT not in (ns.connect or []):
-        problems.append(f"{name}: does not connect to {ROUTER_ENDPOINT} (--connect {ns.connect})")
+    if endpoint not in (ns.connect or []):
+        problems.append(f"{name}: does not connect to {endpoint} (--connect {ns.connect})")
     if ns.mode != "client":
         problems.append(f"{name}: zenoh mode {ns.mode}, expected client of the router")
     if ns.scenario is not None:
@@ -114,7 +115,9 @@ def check_command(name: str, cmd: Any, repo: Path = REPO) -> tuple[list[str], An
     return problems, ns
 
 
-def monitor_problems(svc: Any, verdandi: Any, repo: Path = REPO) -> list[str]:
+def monitor_problems(
+    svc: Any, verdandi: Any, repo: Path = REPO, endpoint: str = ROUTER_ENDPOINT, router: str = ROUTER
+) -> list[str]:
     """The monitor runs `rov monitor` (a real subcommand) on the same scenario, and Verdandi waits for it."""
     from rov.cli import build_parser
 
@@ -133,10 +136,10 @@ def monitor_problems(svc: Any, verdandi: Any, repo: Path = REPO) -> list[str]:
     except SystemExit:
         return [f"{MONITOR}: arguments do not parse: {err.getvalue().strip()}"]
     problems = []
-    if ns.connect != ROUTER_ENDPOINT:
-        problems.append(f"{MONITOR}: does not connect to {ROUTER_ENDPOINT}")
-    if ROUTER not in (svc.get("depends_on") or []):
-        problems.append(f"{MONITOR}: does not depend on {ROUTER}")
+    if ns.connect != endpoint:
+        problems.append(f"{MONITOR}: does not connect to {endpoint}")
+    if router not in (svc.get("depends_on") or []):
+        problems.append(f"{MONITOR}: does not depend on {router}")
     if not (repo / ns.scenario).is_file():
         problems.append(f"{MONITOR}: scenario {ns.scenario} does not exist in the repository")
     if verdandi is not None:
