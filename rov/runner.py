@@ -495,8 +495,7 @@ def run_mission(
     sup = Supervisor(logdir, policy, FaultPlan.from_events(scenario.events), monitor.note_process_fault, say, t_start)
     try:
         if connect is None:
-            router_cfg = ["--config", str(sec / "router.json5")] if sec is not None else []
-            sup.start(ROUTER, [sys.executable, "-m", "rov.cli", "router", "--listen", endpoint, *router_cfg])
+            endpoint = _start_router(sup, sec, endpoint, logdir, say)
         say(f"rov run: scenario {scenario.name} (seed {scenario.seed}), router {endpoint}, output {out}"
             + (f", secured by {sec}" if sec is not None else ""))
         # a Python router can take many seconds to start on a loaded machine; its death ends the wait at once
@@ -555,6 +554,9 @@ def run_mission(
     except zenoh.ZError as exc:
         print(f"error: cannot reach the zenoh router at {endpoint}: {exc}", file=sys.stderr)
         code = 1
+    except RouterStartError as exc:
+        print(f"error: rov run: {exc}", file=sys.stderr)
+        code = 1
     except SecurityError as exc:
         print(f"error: security configuration: {exc}", file=sys.stderr)
         code = 2
@@ -572,6 +574,53 @@ def run_mission(
         signals.restore()
         lock.close()  # last: until here the directory is ours
     return code, summary
+
+
+#: how many free ports `rov run` tries for its router: another process can take the one free_endpoint found
+#: before the router binds it (parallel campaign runs), and zenoh then refuses to listen ("Address already in use")
+ROUTER_PORT_TRIES = 5
+#: what `rov router` logs once it listens, and what zenoh says when the port is taken
+_ROUTER_LISTENING = b"zenoh router listening on"
+_PORT_TAKEN = b"Address already in use"
+
+
+def _start_router(sup: Supervisor, sec: Path | None, endpoint: str, logdir: Path, say: Callable[..., None]) -> str:
+    """Start our router and wait until it listens; return its endpoint. Without this wait a run whose port was
+    taken in the meantime would connect its services to the other process's router (another run's: the data of
+    two runs would cross on one router). A taken port gets a new free one, up to ROUTER_PORT_TRIES times; any
+    other early exit is left to the supervisor (restarts, then exit 4) and the client's connect, as before."""
+    router_cfg = ["--config", str(sec / "router.json5")] if sec is not None else []
+    log_path = logdir / f"{ROUTER}.log"
+    for attempt in range(1, ROUTER_PORT_TRIES + 1):
+        offset = log_path.stat().st_size if log_path.exists() else 0
+        proc = sup.start(ROUTER, [sys.executable, "-m", "rov.cli", "router", "--listen", endpoint, *router_cfg])
+        deadline = time.monotonic() + ROUTER_START_S
+        while time.monotonic() < deadline:
+            exited = proc.popen.poll() is not None
+            with open(log_path, "rb") as f:
+                f.seek(offset)
+                text = f.read()
+            if _ROUTER_LISTENING in text:
+                return endpoint
+            if exited:
+                break
+            time.sleep(0.05)
+        else:
+            return endpoint  # slow to start: the client's own wait decides
+        if _PORT_TAKEN not in text:
+            return endpoint  # the supervisor sees the exit and reports it
+        taken = endpoint
+        m = sup.managed[ROUTER]
+        stop_procs([p for p in (m.proc, m.standby) if p is not None])
+        if attempt == ROUTER_PORT_TRIES:
+            break
+        endpoint = free_endpoint(tls=taken.startswith("tls/"))
+        say(f"rov run: {taken} was taken before the router could listen on it; trying {endpoint}")
+    raise RouterStartError(f"the router found no free port to listen on in {ROUTER_PORT_TRIES} tries (last {endpoint})")
+
+
+class RouterStartError(Exception):
+    """Our router could not listen on any of the free ports it tried (never run on another's router)."""
 
 
 def start_gui(
