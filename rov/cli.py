@@ -44,6 +44,23 @@ def _cmd_check(a: argparse.Namespace) -> int:
     return check_scenarios(a.scenarios, a.out_root, seed=a.seed, plot=not a.no_plot)
 
 
+def _cmd_campaign(a: argparse.Namespace) -> int:
+    from rov.campaign import run_campaign
+
+    return run_campaign(a.files, seeds=a.seeds, out=a.out, jobs=a.jobs, scheduler=a.scheduler, resume=a.resume,
+                        run_timeout_s=a.run_timeout_s, quiet=a.quiet)  # fmt: skip
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return n
+
+
 def _cmd_plot(a: argparse.Namespace) -> int:
     from rov.plot import PlotError, load_run, plot_run
     from rov.report import write_report
@@ -282,6 +299,23 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, help="override every scenario's seed")
     c.add_argument("--no-plot", action="store_true", help="skip the figures and report.md")
     c.set_defaults(func=_cmd_check)
+
+    ca = sub.add_parser("campaign", help="run scenarios over many seeds (and a parameter grid) and report the "
+                        "statistics (docs/campaigns.md)")  # fmt: skip
+    ca.add_argument("files", nargs="+", metavar="FILE", help="scenario files, or one campaign file (scenarios:, "
+                    "seeds:, grid:)")  # fmt: skip
+    ca.add_argument("--seeds", metavar="SEEDS", help='seeds: "1-50", "1,4,10-12" (overrides the campaign file\'s)')
+    ca.add_argument("--out", metavar="DIR", help="campaign directory (default runs/campaign/<name>)")
+    ca.add_argument("--jobs", type=_positive_int, metavar="N", help="runs at once on this machine (default: the "
+                    "number of cores)")  # fmt: skip
+    ca.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster, e.g. "
+                    "tcp://HOST:8786 (its workers need this project and a shared DIR)")  # fmt: skip
+    ca.add_argument("--resume", action="store_true", help="continue the campaign in DIR: run only what has not "
+                    "finished")  # fmt: skip
+    ca.add_argument("--run-timeout-s", type=positive_float, metavar="S", help="kill a run after S wall seconds "
+                    "(default: rov run's own wall limit + 120 s)")  # fmt: skip
+    ca.add_argument("--quiet", action="store_true", help="no progress bar or summary lines")
+    ca.set_defaults(func=_cmd_campaign)
 
     pt = sub.add_parser("plot", help="figures (PNG) and report.md of a run, from DIR/mission.mcap")
     pt.add_argument("dir", metavar="DIR", help="a run's output directory")
