@@ -708,6 +708,13 @@ def run_campaign(
     from rov.runner import OutputError, claim_output
 
     say = (lambda *_a: None) if quiet else (lambda *a: print(*a, flush=True))
+    if scheduler:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            print("error: --scheduler needs Dask distributed: pip install 'rov-autonomy[campaign]'",
+                  file=sys.stderr)  # fmt: skip
+            return 2
     try:
         camp = plan_campaign(files, seeds, out, run_timeout_s)
     except (CampaignError, ScenarioError) as exc:

@@ -291,3 +291,37 @@ def test_interrupted_campaign_keeps_finished_runs_and_resumes(tiny: Path, local_
     rows = read_rows(out / "runs.jsonl")
     assert len(rows) == 2 and rows[0] == first  # the finished run was not run again
     assert _per_seed(out) == _per_seed(local_campaign)  # jobs 1 (and a resumed campaign) = jobs 2
+
+
+# ------------------------------------------------------------------------------------------- isolation
+@pytest.mark.integration
+def test_a_router_port_taken_after_free_endpoint_gets_another_never_the_other_router(tmp_path, monkeypatch):
+    # parallel runs: another process binds the port free_endpoint found before our router does. Our router
+    # must not just die while the run connects to the other listener (another run's router): it moves on.
+    import socket
+
+    import rov.runner as runner
+    from rov.faults import FaultPlan, RestartPolicy
+    from rov.supervisor import ROUTER, Supervisor
+
+    squatter = socket.socket()
+    squatter.bind(("127.0.0.1", 0))
+    squatter.listen()
+    taken = f"tcp/127.0.0.1:{squatter.getsockname()[1]}"
+    said: list[str] = []
+    sup = Supervisor(tmp_path, RestartPolicy(0), FaultPlan.from_events([]), lambda _e: None,
+                     lambda *a: said.append(" ".join(map(str, a))), time.monotonic())  # fmt: skip
+    try:
+        ep = runner._start_router(sup, None, taken, tmp_path, said.append)
+        assert ep != taken and sup.managed[ROUTER].proc.popen.poll() is None
+        assert any(f"{taken} was taken" in s for s in said), said
+        # and when every port it tries is taken, the run fails, saying so
+        sup.stop()
+        monkeypatch.setattr(runner, "free_endpoint", lambda tls=False: taken)
+        monkeypatch.setattr(runner, "ROUTER_PORT_TRIES", 1)  # each try is a Python start: one is enough here
+        sup.stopping = False
+        with pytest.raises(runner.RouterStartError, match="no free port"):
+            runner._start_router(sup, None, taken, tmp_path, said.append)
+    finally:
+        sup.stop()
+        squatter.close()
