@@ -518,7 +518,7 @@ def stats(values: Iterable[float | int | None]) -> dict[str, float | int | None]
     v = [x for x in values if isinstance(x, int | float) and math.isfinite(x)]
     if not v:
         return {"n": 0, "min": None, "median": None, "max": None, "mean": None}
-    return {"n": len(v), "min": min(v), "median": statistics.median(v), "max": max(v),
+    return {"n": len(v), "min": min(v), "median": round(statistics.median(v), 6), "max": max(v),
             "mean": round(statistics.fmean(v), 6)}  # fmt: skip
 
 
