@@ -13,8 +13,11 @@ from common.cli_types import positive_float
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
+    if a.fleet is not None or a.vehicles is not None or len(a.scenario) != 1:
+        return _cmd_run_fleet(a)
     from rov.runner import run_mission
 
+    a.scenario = a.scenario[0]
     out = a.out or f"runs/{Path(a.scenario).stem}"
     if a.gui is not None:
         from rov.gui.main import parse_http
@@ -26,9 +29,40 @@ def _cmd_run(a: argparse.Namespace) -> int:
                   file=sys.stderr)  # fmt: skip
             return 2
     code, _ = run_mission(
-        a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle, plot=not a.no_plot,
-        gui=a.gui, secure=a.secure,
+        a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle or "minerva",
+        plot=not a.no_plot, gui=a.gui, secure=a.secure,
     )
+    return code
+
+
+def _cmd_run_fleet(a: argparse.Namespace) -> int:
+    """`rov run A.yaml B.yaml [--vehicles ID,ID]` or `rov run --fleet FILE`: several vehicles at once
+    (rov/fleet.py). Every option that is one vehicle's is refused here, with what to use instead."""
+    from rov.fleet import FleetError, load_fleet_file, parse_vehicles, plan_fleet, run_fleet
+
+    why = None
+    if a.fleet is None and not a.scenario:
+        why = "rov run needs a SCENARIO (several for a fleet, or --fleet FILE)"
+    elif a.fleet is not None and (a.scenario or a.vehicles is not None):
+        why = "--fleet FILE names the scenarios and vehicle ids itself: give no SCENARIO and no --vehicles with it"
+    elif a.vehicle is not None:
+        why = "--vehicle is one vehicle's id: a fleet takes --vehicles ID,ID,... (one per scenario)"
+    elif a.gui is not None or a.secure is not None:
+        why = f"{'--gui' if a.gui is not None else '--secure'} is not supported for a fleet (several vehicles) yet"
+    if why:
+        print(f"error: {why}", file=sys.stderr)
+        return 2
+    try:
+        if a.fleet is not None:
+            members = load_fleet_file(a.fleet, a.seed)
+        else:
+            ids = parse_vehicles(a.vehicles) if a.vehicles is not None else None
+            members = plan_fleet(a.scenario, ids, [a.seed] * len(a.scenario))  # type: ignore[arg-type]
+    except FleetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = a.out or f"runs/fleet-{'-'.join(m.vehicle for m in members)}"
+    code, _ = run_fleet(members, out, realtime=a.realtime, connect=a.connect, plot=not a.no_plot)
     return code
 
 
@@ -240,7 +274,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a whole mission on this machine and write DIR/summary.json")
-    r.add_argument("scenario", help="scenario YAML file")
+    r.add_argument("scenario", nargs="*", metavar="SCENARIO",
+                   help="scenario YAML file; several: a fleet, one vehicle each, at once (docs/fleet.md)")  # fmt: skip
+    r.add_argument("--vehicles", metavar="ID,ID", help="a fleet's vehicle ids, one per scenario (default: each "
+                   "scenario's vehicle model, made unique: minerva, minerva-2)")  # fmt: skip
+    r.add_argument("--fleet", metavar="FILE", help="a fleet file (YAML: vehicles: [{scenario, vehicle, seed}]) "
+                   "instead of SCENARIO... (docs/fleet.md)")  # fmt: skip
     r.add_argument(
         "--out",
         metavar="DIR",
@@ -252,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--realtime", type=positive_float, metavar="FACTOR", help="real time at FACTOR (> 0) instead of lockstep"
     )
     r.add_argument("--connect", metavar="ENDPOINT", help="use this running router instead of starting one")
-    r.add_argument("--vehicle", default="minerva", help="vehicle id in key expressions (default minerva)")
+    r.add_argument("--vehicle", help="vehicle id in key expressions (default minerva); one scenario only")
     r.add_argument("--no-plot", action="store_true", help="skip the figures and report.md")
     r.add_argument(
         "--gui",

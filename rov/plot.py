@@ -76,19 +76,33 @@ class RunLog:
 
 
 def load_run(directory: Path) -> RunLog:
+    """The run in ``directory``'s log (one vehicle: every topic of the log)."""
+    return load_runs(directory, None)[None]
+
+
+def load_runs(directory: Path, vehicles: list[str] | None) -> dict[str | None, RunLog]:
+    """One read of ``directory``'s log, split by vehicle: {vehicle: its RunLog} (a fleet run's log holds
+    every vehicle's keys, rov/fleet.py), each with the scenario attached as ``scenario.<vehicle>.json``.
+    ``vehicles`` None: one RunLog, key None, of every topic (a single-vehicle run)."""
     path = Path(directory) / LOG_NAME
     if not path.is_file():
         raise PlotError(f"{path}: no mission log (run `rov run SCENARIO --out {directory}` first)")
     try:
-        raw = read_attachment(path, "scenario.json")
-        log = RunLog(json.loads(raw) if raw else None)
-        last_truth: dict[str, Any] | None = None
-        seen: set[int] = set()
+        logs: dict[str | None, RunLog] = {}
+        for v in vehicles or [None]:
+            raw = read_attachment(path, "scenario.json" if v is None else f"scenario.{v}.json")
+            logs[v] = RunLog(json.loads(raw) if raw else None)
+        last_truth: dict[str | None, dict[str, Any]] = {}
+        seen: dict[str | None, set[int]] = {v: set() for v in logs}
         for topic, _t, m in read_log(path, TOPICS):
+            v = None if vehicles is None else topic.split("/")[1]
+            log = logs.get(v)
+            if log is None:
+                continue
             kind = topic.rsplit("/", 1)[-1]
             if kind == "truth":
                 log.truth.add(m)
-                last_truth = m
+                last_truth[v] = m
             elif kind == "nav":
                 log.nav.add(m)
             elif kind == "pose":
@@ -99,16 +113,24 @@ def load_run(directory: Path) -> RunLog:
                 log.status.append((m["t_s"], m["state"], m["action"], m["layer"]))
             elif kind == "obstacle" and m.get("detected"):
                 oid = m.get("obstacle_id")
-                first = oid is not None and oid not in seen
+                first = oid is not None and oid not in seen[v]
                 if first or m.get("spurious"):
                     if oid is not None:
-                        seen.add(oid)
-                    at = last_truth if last_truth is not None and last_truth["step"] == m["step"] else None
+                        seen[v].add(oid)
+                    lt = last_truth.get(v)
+                    at = lt if lt is not None and lt["step"] == m["step"] else None
                     log.detections.append({**m, "vehicle": at})
             elif kind == "events":
                 log.events.append(m)
     except (OSError, ValueError, KeyError) as exc:
         raise PlotError(f"{path}: cannot read the log: {type(exc).__name__}: {exc}") from None
+    for log in logs.values():
+        _add_obstacles(log)
+    return logs
+
+
+def _add_obstacles(log: RunLog) -> None:
+    """The scenario's obstacles and those its new_obstacle events added."""
     if log.scenario:
         log.obstacles = [{**o, "since_s": 0.0} for o in log.scenario["world"]["obstacles"]]
     for ev in log.events:
@@ -125,7 +147,6 @@ def load_run(directory: Path) -> RunLog:
                         "since_s": ev.get("t_s"),
                     }
                 )
-    return log
 
 
 def _thin(xs: list[float], every: int) -> list[float]:
@@ -289,3 +310,77 @@ def plot_run(directory: Path, log: RunLog | None = None) -> list[Path]:
     directory = Path(directory)
     log = log or load_run(directory)
     return [render(log, directory / name) for name, render in FIGURES.items()]
+
+
+#: a fleet run's own figures (rov/fleet.py), in its output directory: every vehicle on one plot
+FLEET_FIGURES = ("trajectory_ne.png", "trajectory_3d.png")
+
+
+def _fleet_obstacles(logs: dict[str, RunLog]) -> list[dict[str, Any]]:
+    """Every vehicle's obstacles, each drawn once (vehicles that share a world share its obstacles)."""
+    out: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for log in logs.values():
+        for o in log.obstacles:
+            out.setdefault((o.get("id"), o.get("north"), o.get("east"), o.get("depth")), o)
+    return list(out.values())
+
+
+def plot_fleet(directory: Path, logs: dict[str, RunLog]) -> list[Path]:
+    """The fleet's NE-plane and 3-D trajectories, one colour per vehicle (true solid, desired dashed); each
+    vehicle's later line is thinner, so vehicles on the same path (the same scenario) stay visible."""
+    directory = Path(directory)
+    colours = {v: plt.get_cmap("tab10")(i % 10) for i, v in enumerate(logs)}
+    widths = {v: max(0.8, 3.0 - 1.0 * i) for i, v in enumerate(logs)}
+    fig, ax = plt.subplots(figsize=(8, 7))
+    for v, log in logs.items():
+        c, name = colours[v], (log.scenario or {}).get("name", "?")
+        tr = log.truth
+        if tr.t:
+            k = _every(len(tr.t))
+            ax.plot(_thin(tr.e, k), _thin(tr.n, k), "-", color=c, lw=widths[v], label=f"{v} ({name}): true")
+        if log.desired.t:
+            kd = _every(len(log.desired.t))
+            ax.plot(_thin(log.desired.e, kd), _thin(log.desired.n, kd), "--", color=c, lw=0.8, alpha=0.7,
+                    label=f"{v}: desired")  # fmt: skip
+        if log.scenario:
+            st, end = log.scenario["vehicle"]["start"], log.scenario["mission"]["end"]
+            ax.plot(st["east"], st["north"], "o", color=c, ms=8, mec="k")
+            ax.plot(end["east"], end["north"], "s", color=c, ms=8, mec="k")
+    for o in _fleet_obstacles(logs):
+        r = o["diameter"] / 2.0
+        ax.add_patch(Circle((o["east"], o["north"]), r, color="tab:red", alpha=0.5))
+        ax.add_patch(Circle((o["east"], o["north"]), r + SAFETY_MARGIN_M, fill=False, ls="--", color="tab:red"))
+    ax.plot([], [], "o", color="0.6", mec="k", label="start")
+    ax.plot([], [], "s", color="0.6", mec="k", label="end")
+    ax.set_xlabel("East [m]")
+    ax.set_ylabel("North [m]")
+    ax.set_title(f"fleet of {len(logs)}: NE-plane trajectories")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    ne = directory / FLEET_FIGURES[0]
+    fig.savefig(ne, dpi=100)
+    plt.close(fig)
+
+    fig = plt.figure(figsize=(8, 7))
+    ax3 = fig.add_subplot(projection="3d")
+    for v, log in logs.items():
+        if log.truth.t:
+            s, k = log.truth, _every(len(log.truth.t))
+            ax3.plot(_thin(s.e, k), _thin(s.n, k), _thin(s.d, k), "-", color=colours[v], lw=widths[v], label=v)
+    for o in _fleet_obstacles(logs):
+        ax3.scatter([o["east"]], [o["north"]], [o["depth"]], s=60 * o["diameter"] ** 2, color="tab:red", alpha=0.5)
+    ax3.set_xlabel("East [m]")
+    ax3.set_ylabel("North [m]")
+    ax3.set_zlabel("Depth [m]")
+    ax3.invert_zaxis()
+    ax3.ticklabel_format(useOffset=False, style="plain")
+    ax3.set_title(f"fleet of {len(logs)}: 3-D trajectories (NED)")
+    ax3.legend(fontsize=8)
+    fig.tight_layout()
+    d3 = directory / FLEET_FIGURES[1]
+    fig.savefig(d3, dpi=100)
+    plt.close(fig)
+    return [ne, d3]

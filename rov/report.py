@@ -164,3 +164,57 @@ def write_report(directory: Path, figures: list[Path], log: RunLog | None = None
     path = directory / "report.md"
     path.write_text(render(summary, log or load_run(directory), figures))
     return path
+
+
+def render_fleet(summary: dict[str, Any], figures: list[Path]) -> str:
+    """A fleet run's page (rov/fleet.py): each vehicle's outcome, the cross-vehicle check, the figures with
+    every vehicle; each vehicle's own report is in its directory."""
+    vehicles: dict[str, dict[str, Any]] = summary.get("vehicles") or {}
+    cross: dict[str, Any] = summary.get("cross_vehicle") or {}
+    per = cross.get("keys_per_vehicle") or {}
+    rec = summary.get("recording") or {}
+    tokens = "as expected (four services a vehicle, none foreign)" if cross.get("tokens_ok") else "**not as expected**"
+    lines = [
+        f"# Fleet report: {len(vehicles)} vehicles",
+        "",
+        f"- outcome: **{'all completed' if summary.get('completed') else 'NOT all completed'}**, exit "
+        f"{summary.get('exit_code')}; wall {summary.get('wall_time_s')} s",
+        f"- cross-vehicle messages: **{summary.get('cross_vehicle_messages')}**; liveliness tokens "
+        f"{tokens}",
+        f"- log `{rec.get('path')}`: {rec.get('samples')} samples of every vehicle",
+        "",
+        "## Vehicles",
+        "",
+        "| vehicle | scenario | seed | outcome | exit | sim [s] | final error [m] | expectations | recording | "
+        "keys | samples | report |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for vid, v in vehicles.items():
+        c = per.get(vid) or {}
+        lines.append(
+            f"| {vid} | {v.get('scenario')} | {v.get('seed')} | {v.get('end_state')} ({v.get('end_reason')}) | "
+            f"{v.get('exit_code')} | {v.get('sim_time_s')} | {v.get('final_position_error_m')} | "
+            f"{'pass' if v.get('expectations_passed') else '**FAIL**'} | "
+            f"{'published = recorded' if v.get('recording_all_match') else '**published != recorded**'} | "
+            f"{c.get('keys')} | {c.get('samples')} | [{vid}/report.md]({vid}/report.md) |"
+        )
+    found = [(k, cross.get(k)) for k in ("foreign_samples", "misplaced_samples", "extra_samples", "refused")]
+    if any(x for _k, x in found) or cross.get("foreign_tokens"):
+        lines += ["", "## Crossed messages", ""]
+        lines += [f"- {k}: {_fmt(x)}" for k, x in found if x]
+        lines += [f"- foreign tokens: {', '.join(cross['foreign_tokens'])}"] if cross.get("foreign_tokens") else []
+    lines += ["", "## Figures", ""]
+    lines += [f"![{f.stem}]({f.name})" for f in figures]
+    return "\n".join(lines) + "\n"
+
+
+def write_fleet_report(directory: Path, figures: list[Path]) -> Path:
+    """DIR/report.md of a fleet run, from its DIR/summary.json."""
+    directory = Path(directory)
+    try:
+        summary = json.loads((directory / "summary.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise PlotError(f"{directory / 'summary.json'}: cannot read the summary: {exc}") from None
+    path = directory / "report.md"
+    path.write_text(render_fleet(summary, figures))
+    return path

@@ -294,10 +294,11 @@ def _finish(
     rec = summary.get("recording")
     if isinstance(rec, dict):
         bad = [k for k, t in rec["topics"].items() if not t["match"]]
+        log = out / str(rec.get("path") or LOG_NAME)  # a fleet's vehicle: ../mission.mcap (rov/fleet.py)
         say(
-            f"log {out / LOG_NAME}: {rec['samples']} samples; published = recorded on every topic"
+            f"log {log}: {rec['samples']} samples; published = recorded on every topic"
             if rec["all_match"]
-            else f"log {out / LOG_NAME}: {rec['samples']} samples; published != recorded on {', '.join(bad) or '-'}"
+            else f"log {log}: {rec['samples']} samples; published != recorded on {', '.join(bad) or '-'}"
         )
     for r in summary["expectations"]:
         say("expect " + describe(r))
