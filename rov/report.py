@@ -181,7 +181,7 @@ def render_fleet(summary: dict[str, Any], figures: list[Path]) -> str:
         f"{summary.get('exit_code')}; wall {summary.get('wall_time_s')} s",
         f"- cross-vehicle messages: **{summary.get('cross_vehicle_messages')}**; liveliness tokens "
         f"{tokens}",
-        f"- log `{rec.get('path')}`: {rec.get('samples')} samples of every vehicle",
+        f"- log `{rec.get('path')}`: {rec.get('samples')} samples, all vehicles' keys",
         "",
         "## Vehicles",
         "",
