@@ -137,9 +137,10 @@ def test_unreachable_goal_is_caught_by_grounding(tmp_path):
 def test_time_limit(tmp_path):
     d, p = files("elevators/task05")
     r = plan_files(d, p, "astar", "blind", time_limit_s=0.2)
-    # the limit covers parsing and grounding too: on a loaded machine it may run out before the search
+    # the limit covers parsing and grounding too: on a loaded machine it may run out before the search (CI
+    # once saw it expire while parsing, at a load average of 36 on 2 cores)
     assert not r.solved and r.reason.startswith("time limit 0.2 s reached while ") and r.total_time_s < 5
-    assert r.limit == "time" and r.phase in ("grounding", "searching")
+    assert r.limit == "time" and r.phase in ("parsing", "grounding", "searching")
 
 
 @pytest.mark.parametrize(
