@@ -194,6 +194,29 @@ def test_manual_driving_holding_a_key_moves_and_releasing_stops(page, station):
     assert st["njord"]["mode"] == "manual" and st["manual"]["holder"] is not None
 
 
+def test_manual_driving_from_a_gamepad_moves_and_centring_the_stick_stops(browser, station):
+    # the Gamepad API needs a real device; the page reads navigator.getGamepads() every 100 ms, so a
+    # stand-in pad whose axes the test sets drives the same code path as a physical stick
+    ctx = browser.new_context()
+    ctx.add_init_script(
+        "window.__pad = {connected: true, axes: [0, 0, 0, 0], buttons: []};"
+        "navigator.getGamepads = () => [window.__pad];"
+    )
+    page = open_page(ctx.new_page(), station)
+    try:
+        page.click("#mode-buttons [data-mode=manual]")
+        page.wait_for_function("() => document.getElementById('manual-indicator').textContent.includes('you drive')")
+        p0 = pos(station.state())
+        page.evaluate("() => { window.__pad.axes[1] = -1.0; }")  # left stick fully forward
+        page.wait_for_function("() => document.getElementById('manual-cmd').textContent.includes('surge 0.50')")
+        station.wait(lambda s: math.dist(p0, pos(s)) > 0.8, 10, "the vehicle to move ahead on the stick")
+        page.evaluate("() => { window.__pad.axes[1] = 0.05; }")  # back to the centre, inside the dead zone
+        page.wait_for_function("() => document.getElementById('manual-cmd').textContent === '0'")
+        station.wait(lambda s: s["gauges"]["speed"] < 0.06, 10, "the vehicle to stop with the stick centred")
+    finally:
+        ctx.close()
+
+
 def test_closing_the_page_while_driving_stops_the_vehicle(browser, station):
     ctx = browser.new_context()
     page = open_page(ctx.new_page(), station)
