@@ -807,6 +807,15 @@ _PURE_LOADER = _make_loader(yaml.SafeLoader)
 #: The loader in use: libyaml's parser when PyYAML has it. Only the parse is in C, not the building of
 #: Python objects, so 16,000 obstacles load 4.5x faster and a 16 MiB file of comments 25x (26 s to 1 s).
 _LOADER = _make_loader(yaml.CSafeLoader) if getattr(yaml, "__with_libyaml__", False) else _PURE_LOADER
+#: the scenario's YAML loader (duplicate keys refused), for the other YAML files the tools read
+YAML_LOADER = _LOADER
+
+
+def yaml_error(source: object, exc: yaml.YAMLError) -> str:
+    """``SOURCE:LINE: not valid YAML: problem``: one wording for every YAML file the tools read."""
+    mark = getattr(exc, "problem_mark", None)
+    where = f":{mark.line + 1}" if mark else ""
+    return f"{source}{where}: not valid YAML: {getattr(exc, 'problem', None) or exc}"
 
 #: Characters YAML does not allow in a stream (YAML 1.1 "printable"), the same set PyYAML and libyaml
 #: reject; found here first so that the error gives the line, not a character offset.
@@ -935,9 +944,7 @@ def _parse(text: str, source: str) -> Scenario:
     except _DuplicateKeyError as exc:
         raise ScenarioError(f"{source}:{exc.problem_mark.line + 1}: {exc.problem}") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f":{mark.line + 1}" if mark else ""
-        raise ScenarioError(f"{source}{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
+        raise ScenarioError(yaml_error(source, exc)) from None
     except RecursionError:  # a backstop: _check_nodes bounds the nesting the composers recurse on
         raise ScenarioError(f"{source}: not valid YAML: nested too deeply") from None
     if not isinstance(data, dict):

@@ -38,7 +38,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from common.scenario import ScenarioError, load_scenario, parse_scenario
+from common.scenario import ScenarioError, load_scenario, parse_scenario, yaml_error
 from rov.monitor import WALL_CLOCK_FIELDS
 
 ROWS = "runs.jsonl"
@@ -152,9 +152,7 @@ def _read_yaml(path: Path) -> Any:
     except UnicodeDecodeError:
         raise CampaignError(f"{path}: not UTF-8 text") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise CampaignError(f"{path}{f':{mark.line + 1}' if mark else ''}: not valid YAML: "
-                            f"{getattr(exc, 'problem', exc)}") from None  # fmt: skip
+        raise CampaignError(yaml_error(path, exc)) from None
 
 
 def is_campaign_file(path: Path) -> bool:

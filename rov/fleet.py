@@ -37,7 +37,7 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from common.messages import SERVICES, Message
-from common.scenario import _LOADER, Scenario, ScenarioError, load_scenario
+from common.scenario import YAML_LOADER, Scenario, ScenarioError, load_scenario, yaml_error
 from common.session import ALIVE
 from rov.faults import FaultPlan, RestartPolicy
 from rov.foxglove import SCENARIO_ATTACHMENT
@@ -192,13 +192,11 @@ def load_fleet_file(path: str, seed: int | None = None) -> list[Member]:
     if len(raw) > MAX_FLEET_BYTES:
         raise FleetError(f"{p}: a fleet file is at most {MAX_FLEET_BYTES:,} bytes")
     try:
-        data = yaml.load(raw.decode("utf-8"), Loader=_LOADER)  # the scenario's loader: duplicate keys refused
+        data = yaml.load(raw.decode("utf-8"), Loader=YAML_LOADER)  # the scenario's loader: duplicate keys refused
     except UnicodeDecodeError:
         raise FleetError(f"{p}: not UTF-8 text; a fleet file is a UTF-8 YAML file") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise FleetError(f"{p}{f':{mark.line + 1}' if mark else ''}: not valid YAML: "
-                         f"{getattr(exc, 'problem', None) or exc}") from None  # fmt: skip
+        raise FleetError(yaml_error(p, exc)) from None
     try:
         fleet = FleetFile.model_validate(data)
     except ValidationError as exc:

@@ -155,12 +155,16 @@ def render(summary: dict[str, Any], log: RunLog, figures: list[Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(directory: Path, figures: list[Path], log: RunLog | None = None) -> Path:
-    directory = Path(directory)
+def _read_summary(directory: Path) -> dict[str, Any]:
     try:
-        summary = json.loads((directory / "summary.json").read_text())
+        return json.loads((directory / "summary.json").read_text())
     except (OSError, ValueError) as exc:
         raise PlotError(f"{directory / 'summary.json'}: cannot read the summary: {exc}") from None
+
+
+def write_report(directory: Path, figures: list[Path], log: RunLog | None = None) -> Path:
+    directory = Path(directory)
+    summary = _read_summary(directory)
     path = directory / "report.md"
     path.write_text(render(summary, log or load_run(directory), figures))
     return path
@@ -211,10 +215,7 @@ def render_fleet(summary: dict[str, Any], figures: list[Path]) -> str:
 def write_fleet_report(directory: Path, figures: list[Path]) -> Path:
     """DIR/report.md of a fleet run, from its DIR/summary.json."""
     directory = Path(directory)
-    try:
-        summary = json.loads((directory / "summary.json").read_text())
-    except (OSError, ValueError) as exc:
-        raise PlotError(f"{directory / 'summary.json'}: cannot read the summary: {exc}") from None
+    summary = _read_summary(directory)
     path = directory / "report.md"
     path.write_text(render_fleet(summary, figures))
     return path
