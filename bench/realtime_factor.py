@@ -3,7 +3,10 @@
 Baseline: the real-time clock. The figure is simulated seconds per wall-clock second while stepping
 (first tick to final tick), so process start-up is reported separately, not hidden in the ratio.
 Each run's ``step_costs`` (common.session.StepCosts) are printed below its ratio: per service, milliseconds
-per step spent encoding and putting, decoding and in handlers, waiting for inputs, in the step, idle.
+per step spent encoding and putting, decoding and in handlers, waiting for inputs, in the step, idle, and
+the process's CPU per step. A second table gives every process's CPU per step, the router's and the
+runner's (this process: the recorder, the monitor) included, since on two cores lockstep is CPU-bound: the
+wall per step is about the whole CPU per step over the cores, and CPU figures move less with the load.
 Targets on a 2-core machine: transit_demo at >= 20x real time (foundation issue); the full mission of
 thesis 7.4.1 (thesis_7_4_1_full_mission: mapping, charging, sampling, obstacle avoidance) at >= 30x
 (issue 7), since CI runs the whole scenario library in lockstep. Both run by default.
@@ -14,6 +17,7 @@ thesis 7.4.1 (thesis_7_4_1_full_mission: mapping, charging, sampling, obstacle a
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import sys
 import tempfile
@@ -35,10 +39,12 @@ def main() -> int:
     a = ap.parse_args()
     ok = True
     for path in a.scenarios:
-        rtf, wall, start, sim, costs = [], [], [], 0.0, []
+        rtf, wall, start, sim, costs, cpus = [], [], [], 0.0, [], []
         for i in range(a.runs):
             with tempfile.TemporaryDirectory() as d:
+                before = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
                 code, s = run_mission(path, d, quiet=True, plot=False)  # figures are not part of the ratio
+                after = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
             if s is None or s["real_time_factor"] is None:
                 print(f"{path}: run {i} did not finish (exit {code})")
                 return 1
@@ -48,6 +54,7 @@ def main() -> int:
             wall.append(s["wall_time_s"])
             start.append(s["startup_s"])
             costs.append(s.get("step_costs") or {})
+            cpus.append(process_cpu(s.get("step_costs") or {}, before, after))
             sim = s["sim_time_s"]
         name = Path(path).stem
         med = statistics.median(rtf)
@@ -61,10 +68,44 @@ def main() -> int:
             f"{verdict}"
         )
         print(breakdown(costs, sim / med if med else None))
+        print(cpu_table(cpus))
     return 0 if ok else 1
 
 
-PARTS = ("encode", "put", "decode", "callback", "wait_inputs", "handle", "idle")
+def _cpu_s(r: resource.struct_rusage) -> float:
+    return r.ru_utime + r.ru_stime
+
+
+def process_cpu(
+    costs: dict[str, dict[str, float]],
+    before: tuple[resource.struct_rusage, resource.struct_rusage],
+    after: tuple[resource.struct_rusage, resource.struct_rusage],
+) -> dict[str, float]:
+    """CPU ms per step of each process of one run: the services' own accounts (``cpu_s``: from their
+    session's opening, so imports and start-up are left out), the router's (every child's CPU, reaped by
+    now, less each service's whole-process CPU) and the runner's (this process; its start-up, the summary
+    and the checks included)."""
+    steps = max((float(c.get("steps", 0)) for c in costs.values()), default=0.0) or 1.0
+    out = {svc: 1000.0 * float(c.get("cpu_s", 0.0)) / steps for svc, c in costs.items()}
+    children = _cpu_s(after[1]) - _cpu_s(before[1])
+    whole = sum(float(c.get("process_cpu_s", c.get("cpu_s", 0.0))) for c in costs.values())
+    out["router"] = max(0.0, 1000.0 * (children - whole) / steps)
+    out["runner (recorder, monitor)"] = 1000.0 * (_cpu_s(after[0]) - _cpu_s(before[0])) / steps
+    return out
+
+
+def cpu_table(runs: list[dict[str, float]]) -> str:
+    """Median CPU ms per step of each process, and their sum (the CPU one lockstep step costs)."""
+    names = [n for n in runs[0]] if runs else []
+    rows = ["| process | CPU ms per step |", "|---|---|"]
+    for n in names:
+        rows.append(f"| {n} | {statistics.median(r.get(n, 0.0) for r in runs):.3f} |")
+    total = statistics.median(sum(r.values()) for r in runs) if runs else 0.0
+    rows.append(f"| all processes | {total:.3f} |")
+    return "\n".join("  " + r for r in rows)
+
+
+PARTS = ("encode", "put", "decode", "callback", "wait_inputs", "handle", "idle", "cpu")
 
 
 def breakdown(runs: list[dict[str, dict[str, float]]], stepping_s: float | None) -> str:

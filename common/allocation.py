@@ -67,6 +67,13 @@ class WeightedPinvAllocator:
         n = self.t4.shape[1]
         w_inv = np.diag(1.0 / (self.weights if self.weights is not None else np.ones(n)))
         self.p = w_inv @ self.t4.T @ np.linalg.inv(self.t4 @ w_inv @ self.t4.T)
+        # per-thruster constants as Python floats for the scalar loops below (run every control step): numpy
+        # scalar arithmetic costs ~10x a float's, and both are IEEE doubles, so the results are the same bits
+        self._kf = [float(x) for x in self.k_fwd]
+        self._kr = [float(x) for x in self.k_rev]
+        self._nmax = [float(x) / 60.0 for x in self.max_rpm]
+        self._rpm_max = [float(x) for x in self.max_rpm]
+        self._dia = [float(x) for x in self.diameter]
 
     @classmethod
     def for_vehicle(cls, v: VehicleParams) -> WeightedPinvAllocator:
@@ -100,23 +107,26 @@ class WeightedPinvAllocator:
 
     def thrust_limits(self, va: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Most reverse and most forward thrust per thruster at full rpm, water coming in at ``va``."""
-        lo, hi = np.empty(self.n), np.empty(self.n)
-        for i in range(self.n):
-            nmax = self.max_rpm[i] / 60.0
-            hi[i] = self.k_fwd[i] * self._shape(True, va[i] / (nmax * self.diameter[i])) * nmax * nmax
-            lo[i] = -self.k_rev[i] * self._shape(False, va[i] / (-nmax * self.diameter[i])) * nmax * nmax
-        return lo, hi
+        n = self.n
+        lo, hi = [0.0] * n, [0.0] * n
+        shape, kf, kr, dia = self._shape, self._kf, self._kr, self._dia
+        for i, v in enumerate(va.tolist()):
+            nmax = self._nmax[i]
+            hi[i] = kf[i] * shape(True, v / (nmax * dia[i])) * nmax * nmax
+            lo[i] = -kr[i] * shape(False, v / (-nmax * dia[i])) * nmax * nmax
+        return np.array(lo), np.array(hi)
 
     def rpm_for(self, f: float, i: int, va: float) -> float:
         """Shaft speed that gives thrust ``f`` on thruster ``i`` with inflow ``va`` (fixed-point on J)."""
         if f == 0.0:
             return 0.0
         forward = f > 0.0
-        k = self.k_fwd[i] if forward else self.k_rev[i]
+        k = self._kf[i] if forward else self._kr[i]
+        d = self._dia[i]
         sgn = 1.0 if forward else -1.0
         n = sgn * math.sqrt(abs(f) / k)
         for _ in range(self.iterations):
-            sh = self._shape(forward, va / (n * self.diameter[i]))
+            sh = self._shape(forward, va / (n * d))
             n = sgn * math.sqrt(abs(f) / (k * sh))
         return 60.0 * n
 
@@ -135,13 +145,11 @@ class WeightedPinvAllocator:
         base = s_p * f_p
         s_s = _largest_scale(base, f_s, lo, hi)
         f = np.clip(base + s_s * f_s, lo, hi)
-        rpm = [
-            max(-self.max_rpm[i], min(self.max_rpm[i], self.rpm_for(float(f[i]), i, float(va[i]))))
-            for i in range(self.n)
-        ]
-        saturated = s_p < 1.0 - 1e-9 or s_s < 1.0 - 1e-9
+        fl, val, lol, hil, top = f.tolist(), va.tolist(), lo.tolist(), hi.tolist(), self._rpm_max
+        rpm = [max(-top[i], min(top[i], self.rpm_for(fl[i], i, val[i]))) for i in range(self.n)]
+        saturated = bool(s_p < 1.0 - 1e-9 or s_s < 1.0 - 1e-9)
         at_limit = [
-            bool(saturated and (f[i] >= hi[i] * (1 - 1e-6) or f[i] <= lo[i] * (1 - 1e-6))) for i in range(self.n)
+            bool(saturated and (fl[i] >= hil[i] * (1 - 1e-6) or fl[i] <= lol[i] * (1 - 1e-6))) for i in range(self.n)
         ]
         got = self.t4 @ f
         return Allocation(
@@ -152,7 +160,7 @@ class WeightedPinvAllocator:
 def _largest_scale(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
     """Largest s in [0, 1] with lo <= a + s b <= hi for every element (a itself within the bounds)."""
     s = 1.0
-    for ai, bi, low, high in zip(a, b, lo, hi, strict=True):
+    for ai, bi, low, high in zip(a.tolist(), b.tolist(), lo.tolist(), hi.tolist(), strict=True):
         if bi > 1e-12:
             s = min(s, (high - ai) / bi)
         elif bi < -1e-12:

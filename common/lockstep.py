@@ -29,6 +29,9 @@ class Inbox:
         #: camera detection in one step): the announcer's ``published`` lists the topic once per sample
         self._distinct: dict[str, dict[int, list[Any]]] = {}
         self._cond = threading.Condition()
+        #: the input names each blocked :meth:`wait_all` is waiting for: a put of another name wakes nobody
+        #: (a woken waiter costs a thread switch and the GIL; a step gets many samples it does not wait for)
+        self._waiting: list[frozenset[str]] = []
 
     def put(self, name: str, step: int, msg: Any) -> None:
         with self._cond:
@@ -42,7 +45,8 @@ class Inbox:
             while len(d) > self._keep:
                 old, _ = d.popitem(last=False)
                 many.pop(old, None)
-            self._cond.notify_all()
+            if any(name in w for w in self._waiting):
+                self._cond.notify_all()
 
     def count(self, name: str, step: int) -> int:
         """How many distinct messages of ``name`` stamped ``step`` arrived."""
@@ -95,7 +99,12 @@ class Inbox:
                 left = deadline - time.monotonic()
                 if not missing or left <= 0:
                     return missing
-                self._cond.wait(left)
+                want = frozenset(missing)
+                self._waiting.append(want)
+                try:
+                    self._cond.wait(left)
+                finally:
+                    self._waiting.remove(want)
 
     def wait_step(self, needs: dict[str, int], companions: dict[str, tuple[str, ...]], timeout: float) -> list[str]:
         """Like :meth:`wait_all`, then also wait for the data each ack in ``needs`` announces: for an

@@ -10,6 +10,7 @@ and Verdandi's grace and re-sends for a lost lockstep peer (:class:`_ClockLoop`)
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import queue
 import sys
@@ -129,6 +130,20 @@ def run(cls: AnyService, argv: list[str] | None = None, prog: str | None = None)
         except BrokenPipeError:  # e.g. `--interface | head`
             sys.stderr.close()
         return 0
+    import os
+    if os.environ.get("ROV_YAPPI"):
+        import atexit
+
+        import yappi
+
+        yappi.set_clock_type("cpu")
+        yappi.start()
+
+        def _save() -> None:
+            yappi.stop()
+            yappi.get_func_stats().save(f"{os.environ['ROV_YAPPI']}/{cls.NAME}.pstat", type="pstat")
+
+        atexit.register(_save)
     log = setup_logging(cls.NAME)
     try:
         node, scenario = start_node(cls.NAME, args, log)
@@ -168,7 +183,9 @@ def watched_services(cls: AnyService) -> tuple[str, ...]:
     return tuple(out)
 
 
+@functools.lru_cache(maxsize=512)
 def _owner(topic: str) -> str:
+    """The service chunk of a key (``rov/<vehicle>/<service>/...``); cached: it runs on every sample."""
     parts = topic.split("/")
     return parts[2] if len(parts) > 2 else ""
 
@@ -222,6 +239,9 @@ class Watcher:
         self._last_tick: Clock | None = None
         self._last_tick_at = 0.0
         self._old_run_until = 0.0
+        #: a peer's ack inputs by owner: delivered from the watcher's own ``ack/*`` subscription (it sees every
+        #: ack anyway, for the clock), so an ack is decoded once, not once per subscription (set by _wire)
+        self.ack_inputs: dict[str, Callable[[Message, str, str | None], None]] = {}
 
     # ------------------------------------------------------------------ wiring
     def start(self) -> None:
@@ -232,7 +252,7 @@ class Watcher:
         for s in self.peers.services:
             self.node.subscribe(Event, self._on_event, key_expr=key(Event, v, s), with_source=True)
         if not self.clock_owner:
-            self.node.subscribe(Ack, self._on_any_ack, key_expr=key(Ack, v, "*"), with_source=True)
+            self.node.subscribe(Ack, self._on_any_ack, key_expr=key(Ack, v, "*"), with_source=True, direct=True)
         threading.Thread(target=self._poll_loop, name=f"{self.node.service}-watch", daemon=True).start()
 
     def sim_time(self) -> tuple[float, int | None]:
@@ -277,22 +297,26 @@ class Watcher:
 
     # ------------------------------------------------------------------ samples (zenoh's threads)
     def check(self, msg: Message, topic: str, source: str | None) -> bool:
-        """Whether a sample is plausible (else it is counted as stray); a plausible one is a heartbeat."""
+        """Whether a sample is plausible (else it is counted as stray); a plausible one is a heartbeat.
+        On every sample of every input: one lock, no copies."""
         owner = msg.PUBLISHER or _owner(topic)
-        why = self._implausible(msg, owner, source)
-        if why:
-            self.stray_message(topic, why)
-            return False
+        now = time.monotonic()
         with self.lock:
-            self._queue(self.peers.beat(owner, time.monotonic(), ack=isinstance(msg, Ack) and owner != VERDANDI))
-        return True
+            why = self._implausible(msg, owner, source)
+            if not why:
+                edges = self.peers.beat(owner, now, ack=type(msg) is Ack and owner != VERDANDI)
+                if edges:
+                    self._queue(edges)
+                return True
+        self.stray_message(topic, why)
+        return False
 
     def _implausible(self, msg: Message, owner: str, source: str | None) -> str:
-        with self.lock:  # per sample: no copies
+        with self.lock:  # per sample: no copies (re-entrant: check holds it already)
             ids = self.identity.get(owner)
             foreign = bool(ids) and source not in ids  # type: ignore[operator]
-            if isinstance(self.svc, ClockOwner):
-                newest, ahead = self.svc.step_index, DATA_AHEAD_OF_OWN_CLOCK
+            if self.clock_owner:
+                newest, ahead = self.svc.step_index, DATA_AHEAD_OF_OWN_CLOCK  # type: ignore[union-attr]
             else:
                 newest, ahead = self.gate.last, DATA_AHEAD
         if foreign:
@@ -322,8 +346,12 @@ class Watcher:
                 self.peers.leaving(_owner(topic))
 
     def _on_any_ack(self, msg: Ack, topic: str, source: str | None) -> None:
-        if self._implausible(msg, _owner(topic), source):
-            return  # counted by the input's own subscription where it is one; else not ours to count
+        owner = _owner(topic)
+        deliver = self.ack_inputs.get(owner)
+        if deliver is not None:  # an ack that is also one of the service's inputs: one subscription for both
+            deliver(msg, topic, source)
+        if self._implausible(msg, owner, source):
+            return  # counted by the input's delivery where it is one; else not ours to count
         with self.lock:
             self.clock.ack(msg.service, msg.step, time.monotonic())
 
@@ -463,7 +491,12 @@ def _wire(node: Node, svc: Service | ClockOwner, inbox: Inbox, watcher: Watcher)
     """Subscriptions and queryables from the declaration (liveliness is declared after them)."""
     inputs = {i.name: i for i in svc.all_inputs()}
     for i in inputs.values():
-        node.subscribe(i.model, _deliver(svc, inbox, i, watcher), service=i.service, with_source=True)
+        deliver = _deliver(svc, inbox, i, watcher)
+        if not watcher.clock_owner and i.model is Ack and not i.mail and i.service not in (None, "*"):
+            watcher.ack_inputs[i.service] = deliver  # the watcher's ack/* subscription delivers it
+            continue
+        # mail handlers take the service's own locks, which a step may hold for long: not on zenoh's thread
+        node.subscribe(i.model, deliver, service=i.service, with_source=True, direct=not i.mail)
     for q in svc.QUERIES:
         node.serve(q.concrete(node.vehicle), getattr(svc, q.answer), getattr(svc, q.refuse))
     watcher.start()

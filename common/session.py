@@ -202,7 +202,9 @@ class StepCosts:
     what it publishes, decoding and validating what it receives and its handlers (on zenoh's threads),
     waiting for a step's inputs, the step itself (``handle``, which includes its own publishing), and idle
     time waiting for the next tick. Sums of ``perf_counter`` differences: a float add per sample, no lock
-    (a lost add under a race costs a few microseconds of accuracy, never a wrong result)."""
+    (a lost add under a race costs a few microseconds of accuracy, never a wrong result). ``cpu``: the
+    process's CPU time (every thread: zenoh's too) since the account was opened; on a loaded machine the
+    wall-time parts include time spent waiting for a core, the CPU time does not."""
 
     FIELDS = ("encode", "put", "decode", "callback", "wait_inputs", "handle", "idle")
 
@@ -210,16 +212,20 @@ class StepCosts:
         self.steps = 0
         self.samples_out = 0
         self.samples_in = 0
+        self._cpu0 = time.process_time()
         for f in self.FIELDS:
             setattr(self, f, 0.0)
 
     def report(self) -> dict[str, float | int]:
-        """Per-step milliseconds of each part (totals / steps), and the counts."""
+        """Per-step milliseconds of each part (totals / steps), the process's CPU per step, and the counts."""
         n = max(self.steps, 1)
+        cpu = time.process_time() - self._cpu0
         out: dict[str, float | int] = {"steps": self.steps, "samples_out": self.samples_out,
-                                       "samples_in": self.samples_in}  # fmt: skip
+                                       "samples_in": self.samples_in, "cpu_s": round(cpu, 3),
+                                       "process_cpu_s": round(time.process_time(), 3)}  # fmt: skip
         for f in self.FIELDS:
             out[f"{f}_ms"] = round(1000.0 * getattr(self, f) / n, 4)
+        out["cpu_ms"] = round(1000.0 * cpu / n, 4)
         return out
 
 
@@ -302,11 +308,15 @@ class Node:
         service: str | None = None,
         key_expr: str | None = None,
         with_source: bool = False,
+        direct: bool = False,
     ) -> None:
         """Decode every sample as ``model``; a bad payload is counted, logged and reported as an event,
         and the service carries on. Callbacks run on zenoh's threads: keep them short. ``with_source``:
         the callback is ``callback(msg, topic, source)`` with the publisher's zid from the attachment
-        (None when the publisher is not a runner service)."""
+        (None when the publisher is not a runner service). ``direct``: run the callback on zenoh's receiving
+        thread instead of a Python thread of its own (one thread hand-over less per sample, issue 17): only
+        for callbacks that never wait on a lock a step may hold for long, since a blocked receiving thread
+        stalls every subscription of the session."""
 
         costs, clock = self.costs, perf_counter
 
@@ -337,7 +347,8 @@ class Node:
         ke = key_expr or self.key(
             model, service if service is not None else ("*" if "{service}" in model.KEY else None)
         )
-        self._decl.append(self.session.declare_subscriber(ke, on_sample))
+        handler = zenoh.handlers.Callback(on_sample, indirect=False) if direct else on_sample
+        self._decl.append(self.session.declare_subscriber(ke, handler))
 
     def watch_liveliness(self, key_expr: str, callback: Callable[[str, bool], None]) -> None:
         """``callback(key, alive)`` for every liveliness token matching ``key_expr``: those already declared

@@ -88,3 +88,9 @@ def test_step_costs_report_per_step_milliseconds_of_each_part():
     assert r["steps"] == 200 and r["samples_out"] == 800
     assert r["encode_ms"] == 0.1 and r["put_ms"] == 0.5 and r["handle_ms"] == 2.5 and r["idle_ms"] == 0.0
     assert StepCosts().report()["handle_ms"] == 0.0  # no steps: no division by zero
+    busy = StepCosts()
+    busy.steps = 10
+    sum(i * i for i in range(300_000))  # some CPU in this process
+    r = busy.report()
+    assert r["cpu_s"] > 0.0  # the process's CPU since the account opened, spread over its steps
+    assert abs(r["cpu_ms"] - 1000.0 * r["cpu_s"] / 10) < 0.1
