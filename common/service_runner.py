@@ -10,8 +10,10 @@ and Verdandi's grace and re-sends for a lost lockstep peer (:class:`_ClockLoop`)
 from __future__ import annotations
 
 import argparse
+import atexit
 import functools
 import logging
+import os
 import queue
 import sys
 import threading
@@ -130,21 +132,8 @@ def run(cls: AnyService, argv: list[str] | None = None, prog: str | None = None)
         except BrokenPipeError:  # e.g. `--interface | head`
             sys.stderr.close()
         return 0
-    import os
-    if os.environ.get("ROV_YAPPI"):
-        import atexit
-
-        import yappi
-
-        yappi.set_clock_type("cpu")
-        yappi.start()
-
-        def _save() -> None:
-            yappi.stop()
-            yappi.get_func_stats().save(f"{os.environ['ROV_YAPPI']}/{cls.NAME}.pstat", type="pstat")
-
-        atexit.register(_save)
     log = setup_logging(cls.NAME)
+    profile_if_asked(cls.NAME, log)
     try:
         node, scenario = start_node(cls.NAME, args, log)
     except StartError as exc:
@@ -162,6 +151,39 @@ def run(cls: AnyService, argv: list[str] | None = None, prog: str | None = None)
     if isinstance(svc, ClockOwner):
         return _run_clock(node, svc, inbox, inputs, watcher)
     return _run_peer(node, svc, inbox, inputs, watcher)
+
+
+#: a directory: each service profiles every thread of its process (CPU clock) with yappi and writes
+#: ``<dir>/<service>.pstat`` (pstats format) at exit; e.g. ``ROV_PROFILE_DIR=/tmp/p rov run ...`` then
+#: ``python -m pstats /tmp/p/njord.pstat``. cProfile sees one thread only; a step's cost is spread over
+#: zenoh's callback threads and the step loop. yappi is the ``profile`` extra.
+PROFILE_ENV = "ROV_PROFILE_DIR"
+
+
+def profile_if_asked(name: str, log: logging.Logger) -> None:
+    """Start the whole-process profiler when :data:`PROFILE_ENV` is set (issue 17: where a step goes)."""
+    out = os.environ.get(PROFILE_ENV)
+    if not out:
+        return
+    try:
+        import yappi  # type: ignore[import-not-found]
+    except ImportError:
+        log.warning("%s is set but yappi is not installed (pip install -e '.[profile]'): not profiling", PROFILE_ENV)
+        return
+    yappi.set_clock_type("cpu")
+    yappi.start()
+
+    def save() -> None:
+        yappi.stop()
+        path = os.path.join(out, f"{name}.pstat")
+        try:
+            os.makedirs(out, exist_ok=True)
+            yappi.get_func_stats().save(path, type="pstat")
+        except OSError as exc:
+            log.warning("cannot write the profile %s: %s", path, exc)
+
+    atexit.register(save)
+    log.info("profiling every thread into %s/%s.pstat", out, name)
 
 
 def _package_of(cls: AnyService) -> str:
