@@ -18,7 +18,10 @@ What is measured, all on one machine (one CLOCK_MONOTONIC):
   router -> observer.
 - **router-stamped**: the router stamps every sample on arrival (zenoh's HLC timestamp, the router's clock),
   so the same difference taken on those stamps is Verdandi's sensors reaching the router -> Njord's command
-  reaching the router, free of any observer delay. Reported beside the first when the stamps are present.
+  reaching the router, free of any observer delay. Reported beside the first when the stamps are present, and
+  the verdict's figure then. Were the services' client sessions to stamp their own puts (zenoh's
+  ``timestamping/enabled``, which common.session does not set today), the same column would hold the
+  publishers' put times: the bench tells the two apart by the stamps' ids and says "publisher-stamped".
 - **jitter**: per service, the inter-arrival (at the observer) of its per-step output, Verdandi's ticks and
   each peer's acks: |dt - n * period| (n = steps between the two outputs, 1 unless steps were skipped), p50 /
   p99 / max; *missed* = steps in the window with no output; *late* = an output arriving more than one period
@@ -174,9 +177,8 @@ def observe(endpoint: str, vehicle: str, out: Path) -> int:
 
     def on_sample(sample: Any) -> None:
         t = time.monotonic_ns()
-        ts = sample.timestamp
         ke = str(sample.key_expr)
-        rows.append((ke, t, ts.get_time_as_ntp64() if ts is not None else None, sample.payload.to_bytes()))
+        rows.append((ke, t, sample.timestamp, sample.payload.to_bytes()))  # converted after the run
         if ke == clock_key:
             ticked.set()
 
@@ -192,6 +194,7 @@ def observe(endpoint: str, vehicle: str, out: Path) -> int:
         s.undeclare()
     session.close()
     by_key: dict[str, list[list[int]]] = {}
+    stampers: dict[str, set[str]] = {}
     bad = 0
     for ke, t, ts, payload in rows:
         model = model_for_key(ke)
@@ -202,8 +205,12 @@ def observe(endpoint: str, vehicle: str, out: Path) -> int:
             continue
         if isinstance(msg, Clock) and msg.final:
             continue
-        by_key.setdefault(ke, []).append([msg.step, t, ts.as_nanos() if ts is not None else 0])  # type: ignore[attr-defined]
-    out.write_text(json.dumps({"topics": by_key, "undecodable": bad}))
+        stamp = ts.get_time_as_ntp64().as_nanos() if ts is not None else 0
+        if ts is not None:
+            stampers.setdefault(ke, set()).add(str(ts.get_id()))
+        by_key.setdefault(ke, []).append([msg.step, t, stamp])  # type: ignore[attr-defined]
+    ids = {k: sorted(v) for k, v in stampers.items()}
+    out.write_text(json.dumps({"topics": by_key, "stamped_by": ids, "undecodable": bad}))
     return 0
 
 
@@ -442,10 +449,11 @@ def analyse(raw: dict[str, Any], vehicle: str, rate_hz: float, minutes: float) -
     k0 = min(ticks)
     steps = range(k0, k0 + round(minutes * 60.0 * rate_hz))
     stamped = all(r[2] for rows in topics.values() for r in rows)
+    stamps = stamp_clock(raw["observed"].get("stamped_by", {})) if stamped else None
     by_clock = {"observer": _figures(topics, vehicle, 1, steps, period_ns)}
-    if stamped:
-        by_clock["router"] = _figures(topics, vehicle, 2, steps, period_ns)
-    primary = "router" if stamped else "observer"
+    if stamps is not None:
+        by_clock[stamps] = _figures(topics, vehicle, 2, steps, period_ns)
+    primary = stamps if stamps in ("publisher", "router") else "observer"
     p = by_clock[primary]
     t_lo = min(ticks[k] for k in steps if k in ticks)
     t_hi = max(ticks[k] for k in steps if k in ticks)
@@ -499,6 +507,17 @@ def _figures(topics: dict[str, list[list[int]]], vehicle: str, i: int, steps: ra
     }
 
 
+def stamp_clock(stamped_by: dict[str, list[str]]) -> str:
+    """Whose clock the samples' zenoh timestamps are on: "router" (one id: the router stamped every sample on
+    arrival, as it does when the publishers do not), "publisher" (one id per key, several ids: each session
+    stamped its own puts, ``timestamping/enabled`` on the clients) or "mixed" (not used for the verdict). An
+    empty map (a raw file from before the ids were kept) is taken as the router's, the only stamper then."""
+    ids = {i for v in stamped_by.values() for i in v}
+    if len(ids) <= 1:
+        return "router"
+    return "publisher" if all(len(v) == 1 for v in stamped_by.values()) else "mixed"
+
+
 def _run_end(summary: dict[str, Any] | None) -> str | None:
     return None if summary is None else f"{summary.get('end_state')} ({summary.get('end_reason')})"
 
@@ -510,9 +529,14 @@ def _fmt(s: dict[str, float] | None) -> str:
 
 
 CLOCKS = {
+    "publisher": "publisher-stamped (each sample's put, the publisher's zenoh HLC stamp; no delivery delay)",
+    "mixed": "zenoh stamps from the router and from publishers mixed (not used for the verdict)",
     "router": "router-stamped (each sample's arrival at the router, zenoh's HLC stamp; no observer delay)",
     "observer": "observer arrivals (a client process on the same router; its delivery delay included)",
 }
+
+
+STAMP_CLOCKS = ("publisher", "router", "mixed")
 
 
 def report(f: dict[str, Any]) -> str:
@@ -522,10 +546,9 @@ def report(f: dict[str, Any]) -> str:
         + (f"; ENDED EARLY: {f['ended_early']}" if f["ended_early"] else ""),
         "sensor-to-thruster latency: Verdandi's sensors of step k -> Njord's thruster command of step k",
     ]
-    for c in ("router", "observer"):
+    for c in (*STAMP_CLOCKS, "observer"):
         g = f.get(f"by_{c}")
         if g is None:
-            lines.append(f"  {c}: no router stamps on the samples")
             continue
         lines += [
             f"  {CLOCKS[c]}{' [primary]' if c == f['primary_clock'] else ''}:",
@@ -550,7 +573,7 @@ def report(f: dict[str, Any]) -> str:
     verdict = "PASS" if f["pass"] else "FAIL"
     lines.append(f"{verdict}: sensor-to-thruster p99 {p['p99_ms']:.3f} ms (target < {f['target_p99_ms']:g} ms, "
                  f"{f['primary_clock']} clock)")  # fmt: skip
-    for c in ("router", "observer"):
+    for c in (*STAMP_CLOCKS, "observer"):
         g = f.get(f"by_{c}")
         if g is None:
             continue

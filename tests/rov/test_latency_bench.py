@@ -93,3 +93,13 @@ def test_window_limits_the_outputs_counted() -> None:
     ticks = {k: k * period for k in range(30)}
     j = lat.step_jitter("verdandi", "clock", ticks, period, range(10, 20), None)
     assert j.outputs == 10 and j.missed == 0
+
+
+def test_whose_clock_the_zenoh_stamps_are_on() -> None:
+    router = {"rov/m/verdandi/sensors": ["r1"], "rov/m/njord/thrusters": ["r1"]}
+    publishers = {"rov/m/verdandi/sensors": ["v"], "rov/m/njord/thrusters": ["n"]}
+    mixed = {"rov/m/verdandi/sensors": ["v", "r1"], "rov/m/njord/thrusters": ["n"]}
+    assert lat.stamp_clock(router) == "router"
+    assert lat.stamp_clock({}) == "router"
+    assert lat.stamp_clock(publishers) == "publisher"
+    assert lat.stamp_clock(mixed) == "mixed"
