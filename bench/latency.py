@@ -19,9 +19,10 @@ What is measured, all on one machine (one CLOCK_MONOTONIC):
 - **router-stamped**: the router stamps every sample on arrival (zenoh's HLC timestamp, the router's clock),
   so the same difference taken on those stamps is Verdandi's sensors reaching the router -> Njord's command
   reaching the router, free of any observer delay. Reported beside the first when the stamps are present, and
-  the verdict's figure then. Were the services' client sessions to stamp their own puts (zenoh's
-  ``timestamping/enabled``, which common.session does not set today), the same column would hold the
-  publishers' put times: the bench tells the two apart by the stamps' ids and says "publisher-stamped".
+  the verdict's figure then. By default (``--stamps publisher``) every process is started with
+  ``ROV_ZENOH_TIMESTAMPS=1`` (common.session: ``timestamping/enabled``), so each sample carries its publisher's
+  own put time instead: Verdandi's put of the sensors -> Njord's put of the command, no delivery delay at
+  all; the bench tells the two apart by the stamps' ids and says "publisher-stamped".
 - **jitter**: per service, the inter-arrival (at the observer) of its per-step output, Verdandi's ticks and
   each peer's acks: |dt - n * period| (n = steps between the two outputs, 1 unless steps were skipped), p50 /
   p99 / max; *missed* = steps in the window with no output; *late* = an output arriving more than one period
@@ -356,6 +357,10 @@ def run_measurement(a: argparse.Namespace, work: Path) -> dict[str, Any]:
 
     logdir = work / "logs"
     logdir.mkdir(parents=True, exist_ok=True)
+    if a.stamps == "publisher":  # every process started from here on stamps its own puts
+        from common.session import TIMESTAMPS_ENV
+
+        os.environ[TIMESTAMPS_ENV] = "1"
     scenario = prepare_scenario(Path(a.scenario), a.rate_hz, a.minutes, work)
     endpoint = free_endpoint()
     me = [sys.executable, str(Path(__file__).resolve()), "--connect", endpoint]
@@ -607,6 +612,13 @@ def main(argv: list[str] | None = None) -> int:
         choices=("rov-run", "services"),
         default="rov-run",
         help="rov-run: `rov run --realtime 1` (with its recorder); services: the four services only",
+    )
+    ap.add_argument(
+        "--stamps",
+        choices=("publisher", "router"),
+        default="publisher",
+        help="whose zenoh timestamps the verdict uses: each publisher's own put (ROV_ZENOH_TIMESTAMPS for every "
+        "process; default) or the router's on arrival",
     )
     ap.add_argument("--json", metavar="OUT", help="also write the figures to this file")
     ap.add_argument("--keep", action="store_true", help="keep the working directory (logs, raw stamps)")

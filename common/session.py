@@ -95,6 +95,10 @@ RECONNECT_RETRY = '{"period_init_ms": 100, "period_max_ms": 500, "period_increas
 LINK_LEASE_MS = 1000
 
 
+#: set (not "0"): every session stamps its own puts (zenoh's ``timestamping/enabled``; a router stamps what
+#: arrives unstamped anyway). bench/latency.py sets it to time Verdandi's put to Njord's put on the
+#: publishers' own clocks; off by default, since a stamp is 24 bytes more on every sample
+TIMESTAMPS_ENV = "ROV_ZENOH_TIMESTAMPS"
 #: the environment variable naming a program's zenoh configuration file (``--zenoh-config``)
 ZENOH_CONFIG_ENV = "ROV_ZENOH_CONFIG"
 #: the sections of a configuration file that the security checks read (common.security)
@@ -157,6 +161,8 @@ def make_config(
         c.insert_json5("connect/retry", RECONNECT_RETRY)
     if listen:
         c.insert_json5("listen/endpoints", json.dumps(listen))
+    if os.environ.get(TIMESTAMPS_ENV, "") not in ("", "0"):
+        c.insert_json5("timestamping/enabled", "true")
     return c
 
 
