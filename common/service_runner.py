@@ -274,7 +274,7 @@ class Watcher:
         for s in self.peers.services:
             self.node.subscribe(Event, self._on_event, key_expr=key(Event, v, s), with_source=True)
         if not self.clock_owner:
-            self.node.subscribe(Ack, self._on_any_ack, key_expr=key(Ack, v, "*"), with_source=True, direct=True)
+            self.node.subscribe(Ack, self._on_any_ack, key_expr=key(Ack, v, "*"), with_source=True)
         threading.Thread(target=self._poll_loop, name=f"{self.node.service}-watch", daemon=True).start()
 
     def sim_time(self) -> tuple[float, int | None]:
@@ -517,8 +517,7 @@ def _wire(node: Node, svc: Service | ClockOwner, inbox: Inbox, watcher: Watcher)
         if not watcher.clock_owner and i.model is Ack and not i.mail and i.service not in (None, "*"):
             watcher.ack_inputs[i.service] = deliver  # the watcher's ack/* subscription delivers it
             continue
-        # mail handlers take the service's own locks, which a step may hold for long: not on zenoh's thread
-        node.subscribe(i.model, deliver, service=i.service, with_source=True, direct=not i.mail)
+        node.subscribe(i.model, deliver, service=i.service, with_source=True)
     for q in svc.QUERIES:
         node.serve(q.concrete(node.vehicle), getattr(svc, q.answer), getattr(svc, q.refuse))
     watcher.start()

@@ -314,15 +314,14 @@ class Node:
         service: str | None = None,
         key_expr: str | None = None,
         with_source: bool = False,
-        direct: bool = False,
     ) -> None:
         """Decode every sample as ``model``; a bad payload is counted, logged and reported as an event,
         and the service carries on. Callbacks run on zenoh's threads: keep them short. ``with_source``:
         the callback is ``callback(msg, topic, source)`` with the publisher's zid from the attachment
-        (None when the publisher is not a runner service). ``direct``: run the callback on zenoh's receiving
-        thread instead of a Python thread of its own (one thread hand-over less per sample, issue 17): only
-        for callbacks that never wait on a lock a step may hold for long, since a blocked receiving thread
-        stalls every subscription of the session."""
+        (None when the publisher is not a runner service). The callback runs on a Python thread of zenoh's,
+        not on its receiving thread (``handlers.Callback(indirect=False)``): a receiving thread waiting for the
+        GIL on a loaded machine stopped a session's keep-alives long enough for the router to drop it (seen:
+        njord's token lost for 1 s at load 14, issue 17)."""
 
         costs, clock = self.costs, perf_counter
 
@@ -353,8 +352,7 @@ class Node:
         ke = key_expr or self.key(
             model, service if service is not None else ("*" if "{service}" in model.KEY else None)
         )
-        handler = zenoh.handlers.Callback(on_sample, indirect=False) if direct else on_sample
-        self._decl.append(self.session.declare_subscriber(ke, handler))
+        self._decl.append(self.session.declare_subscriber(ke, on_sample))
 
     def watch_liveliness(self, key_expr: str, callback: Callable[[str, bool], None]) -> None:
         """``callback(key, alive)`` for every liveliness token matching ``key_expr``: those already declared
