@@ -39,3 +39,35 @@ def test_a_step_with_two_samples_of_one_topic_waits_for_both():
     threading.Timer(0.05, ib.put, ("detection", 7, ("camera", 2.0))).start()
     assert ib.wait_step({"clock": 7}, companions, 2.0) == []
     assert ib.count("detection", 7) == 2
+
+
+def test_a_waiter_is_woken_by_what_it_waits_for_not_by_other_inputs():
+    """A step gets many samples it does not wait for; each wake-up costs a thread switch, so a put of another
+    input must leave the waiter asleep, and a put of a missing one must still wake it at once."""
+    ib = Inbox()
+    wakeups = 0
+    real_wait = ib._cond.wait
+
+    def counting_wait(timeout: float | None = None) -> bool:
+        nonlocal wakeups
+        woke = real_wait(timeout)
+        wakeups += woke  # a notify, not the timeout
+        return woke
+
+    ib._cond.wait = counting_wait  # type: ignore[method-assign]
+    done: list[list[str]] = []
+    t = threading.Thread(target=lambda: done.append(ib.wait_all({"ack": 5, "nav": 4}, 5.0)))
+    t.start()
+    time.sleep(0.05)
+    for k in range(20):
+        ib.put("truth", k, k)  # not waited for
+    time.sleep(0.05)
+    assert wakeups == 0 and not done
+    ib.put("nav", 4, "N4")  # one of the two: woken, still missing "ack"
+    time.sleep(0.05)
+    assert wakeups == 1 and not done
+    t0 = time.monotonic()
+    ib.put("ack", 5, "A5")
+    t.join(2.0)
+    assert done == [[]] and time.monotonic() - t0 < 1.0
+    assert ib._waiting == []  # nobody registered once it returned
