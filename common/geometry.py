@@ -4,6 +4,7 @@ same way (one alias, one value type) instead of each module declaring its own. P
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 #: A position (north, east, depth) in UTM metres and metres of depth.
@@ -48,3 +49,83 @@ class Obstacle:
         """Within ``tol`` in position and diameter: the feed reports the nearest obstacle every step, and the
         same one seen again must not count as a new one."""
         return math.dist(self.point, other.point) <= tol and abs(self.diameter - other.diameter) <= tol
+
+
+class DiscIndex:
+    """A uniform-grid hash over horizontal discs (obstacle outlines), so "which obstacles can be within
+    ``reach`` of this point" reads a few cells instead of every obstacle: per-step queries then cost the
+    same among 4 or 4,000 obstacles.
+
+    The index only narrows: :meth:`near` returns a superset of the discs within reach (a box test, with a
+    little slack), as indices in ascending order, and the caller applies its own exact test to them in that
+    order. A caller that scanned the whole list therefore gets exactly the answer of the scan, ties and
+    order included, because the discs the index leaves out are ones the exact test would have rejected.
+
+    Discs are grouped by size so a few large ones do not force a coarse grid on many small ones: a disc of
+    radius r lies on the level whose cell side is the larger of ``cell_m`` and the smallest power of two
+    above r, in the cell of its centre. A point query reads the cells whose centres could be within reach
+    on each level (a handful of cells per level; levels are few, one per factor of two in size above
+    ``cell_m``). Discs with a non-finite centre or radius are in every answer (the exact test decides)."""
+
+    #: Relative and absolute slack of the box test: the index must never drop a disc the exact test,
+    #: computed with different rounding, would keep.
+    _REL_SLACK = 1e-9
+    _ABS_SLACK = 1e-6
+
+    def __init__(self, discs: Sequence[tuple[float, float, float]], cell_m: float = 8.0) -> None:
+        """``discs``: (north, east, radius) per item, in the caller's order (the indices it gets back)."""
+        if not (math.isfinite(cell_m) and cell_m > 0.0):
+            raise ValueError(f"cell_m must be a finite number > 0, got {cell_m}")
+        self.cell_m = cell_m
+        self.size = len(discs)
+        # side -> [largest radius, {cell: [indices]}]
+        self._levels: dict[float, tuple[list[float], dict[tuple[int, int], list[int]]]] = {}
+        self._always: list[int] = []
+        for i, (n, e, r) in enumerate(discs):
+            if not (math.isfinite(n) and math.isfinite(e) and math.isfinite(r)):
+                self._always.append(i)
+                continue
+            r = abs(r)
+            side = max(cell_m, math.ldexp(1.0, math.frexp(r)[1])) if r > 0.0 else cell_m
+            rmax, cells = self._levels.setdefault(side, ([0.0], {}))
+            rmax[0] = max(rmax[0], r)
+            cells.setdefault(self._cell(n, e, side), []).append(i)
+        self._order = sorted(self._levels)
+
+    @staticmethod
+    def _cell(north: float, east: float, side: float) -> tuple[int, int]:
+        # clamped so absurd coordinates (1e300 m) share an edge cell instead of overflowing; neighbours stay
+        # neighbours, so nothing is lost
+        lim = 2.0**62
+        return math.floor(max(-lim, min(lim, north / side))), math.floor(max(-lim, min(lim, east / side)))
+
+    @classmethod
+    def of_obstacles(cls, obstacles: Sequence[object], cell_m: float = 8.0) -> DiscIndex:
+        """The index of anything with numeric north, east and diameter (geometry, scenario or feed obstacles)."""
+        return cls([(o.north, o.east, o.diameter / 2.0) for o in obstacles], cell_m)  # type: ignore[attr-defined]
+
+    def near(self, north: float, east: float, reach: float) -> list[int]:
+        """Ascending indices of a superset of the discs whose outline comes within ``reach`` of (north, east)
+        in the horizontal plane (|dn| and |de| both within radius + reach). A non-finite query gets every
+        index: the caller's exact test then answers as its scan would."""
+        if not (math.isfinite(north) and math.isfinite(east) and math.isfinite(reach)):
+            return list(range(self.size))
+        out = list(self._always)
+        reach = abs(reach)
+        for side in self._order:
+            (rmax,), cells = self._levels[side]
+            span = (rmax + reach) * (1.0 + self._REL_SLACK) + self._ABS_SLACK
+            i0, j0 = self._cell(north - span, east - span, side)
+            i1, j1 = self._cell(north + span, east + span, side)
+            if (i1 - i0 + 1) * (j1 - j0 + 1) > len(cells):
+                for (ci, cj), ids in cells.items():
+                    if i0 <= ci <= i1 and j0 <= cj <= j1:
+                        out += ids
+                continue
+            for ci in range(i0, i1 + 1):
+                for cj in range(j0, j1 + 1):
+                    ids = cells.get((ci, cj))
+                    if ids:
+                        out += ids
+        out.sort()
+        return out

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import inspect
 import json
-import math
 import os
 import re
 from collections.abc import Callable, Iterator
@@ -34,6 +33,7 @@ from pydantic import (
 
 from common.expect import Expectations
 from common.expect import problems as expect_problems
+from common.geometry import DiscIndex
 
 #: Largest scenario file (or text), bytes. An honest large scenario (100,000 obstacles in flow style)
 #: is about 7 MB; the size is checked before the file is read, so a huge file costs nothing.
@@ -586,43 +586,21 @@ class Scenario(_Strict):
 
 
 class _SphereIndex:
-    """Obstacles bucketed by size class and horizontal cell, so "which obstacles contain this point" looks
-    at a few cells instead of every obstacle: checking P points against K obstacles is about P + K, not
-    P * K (100,000 waypoints against 100,000 known obstacles would be 10^10 distance checks).
-
-    An obstacle of radius r goes to the level whose cell side s = 2**k is the smallest power of two above
-    r, in the cell of its centre; a point within r of the centre is then at most one cell away in each
-    horizontal axis, so a query reads the 3 x 3 cells around the point on each level. Levels are few
-    (one per factor of two in diameter)."""
+    """Which obstacles contain a point, looked up in a :class:`common.geometry.DiscIndex` so checking P points
+    against K obstacles is about P + K, not P * K (100,000 waypoints against 100,000 known obstacles would be
+    10^10 distance checks)."""
 
     def __init__(self, obstacles: list[Obstacle]) -> None:
-        self._levels: dict[int, dict[tuple[int, int], list[tuple[int, Obstacle]]]] = {}
-        for i, o in enumerate(obstacles):
-            # 2**(k-1) <= r < 2**k; a floor of 2**-30 m keeps north / side finite for any sane coordinate
-            k = max(math.frexp(o.diameter / 2)[1], -30)
-            cells = self._levels.setdefault(k, {})
-            cells.setdefault(self._cell(o.north, o.east, k), []).append((i, o))
-
-    @staticmethod
-    def _cell(north: float, east: float, k: int) -> tuple[int, int]:
-        """Cell indices, clamped so that absurd coordinates (1e300 m) share an edge cell instead of overflowing;
-        the clamp keeps neighbours neighbours, so no hit is lost."""
-        side, lim = math.ldexp(1.0, k), 2.0**62
-        return math.floor(max(-lim, min(lim, north / side))), math.floor(max(-lim, min(lim, east / side)))
+        self._obstacles = obstacles
+        self._index = DiscIndex.of_obstacles(obstacles)
 
     def containing(self, north: float, east: float, depth: float) -> Iterator[Obstacle]:
         """The obstacles whose sphere holds the point (surface included), in their list order."""
-        hits: list[tuple[int, Obstacle]] = []
-        for k, cells in self._levels.items():
-            ci, cj = self._cell(north, east, k)
-            for di in (-1, 0, 1):
-                for dj in (-1, 0, 1):
-                    for i, o in cells.get((ci + di, cj + dj), ()):
-                        gap = ((north - o.north) ** 2 + (east - o.east) ** 2 + (depth - o.depth) ** 2) ** 0.5
-                        if gap <= o.diameter / 2:
-                            hits.append((i, o))
-        hits.sort(key=lambda h: h[0])
-        return (o for _, o in hits)
+        for i in self._index.near(north, east, 0.0):
+            o = self._obstacles[i]
+            gap = ((north - o.north) ** 2 + (east - o.east) ** 2 + (depth - o.depth) ** 2) ** 0.5
+            if gap <= o.diameter / 2:
+                yield o
 
 
 def semantic_problems(sc: Scenario) -> list[tuple[tuple[str | int, ...], str]]:

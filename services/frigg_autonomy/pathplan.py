@@ -147,6 +147,22 @@ def _relevant(table: np.ndarray, depth: float, depth_band_m: float) -> np.ndarra
     return np.nonzero(np.abs(table[:, 2] - depth) <= depth_band_m + table[:, 3] / 2.0 + _EPS)[0]
 
 
+def _near_grid(
+    table: np.ndarray, idx: np.ndarray, sn: float, se: float, extra: float, box: tuple[float, float, float, float]
+) -> np.ndarray:
+    """The obstacles of ``idx`` whose outline grown by ``extra`` (margin + half an edge) reaches the local
+    box (north lo, hi, east lo, hi) that holds every grid cell, the start, the goal and so every point of a
+    path: the others can fail no test of the plan, so dropping them changes nothing but the time (a plan
+    among 1,000 known obstacles looks at the few near it). The order, and so every reason, is kept."""
+    if idx.size == 0:
+        return idx
+    n, e = table[idx, 0] - sn, table[idx, 1] - se
+    reach = table[idx, 3] / 2.0 + extra + 1e-6
+    lo_n, hi_n, lo_e, hi_e = box
+    keep = (n + reach >= lo_n) & (n - reach <= hi_n) & (e + reach >= lo_e) & (e - reach <= hi_e)
+    return idx[keep]
+
+
 def _segments_min_dist(a: np.ndarray, b: np.ndarray, cn: np.ndarray, ce: np.ndarray) -> np.ndarray:
     """(m, k) distances from each of k centres to each of m segments a[i]-b[i] (arrays of shape (m, 2))."""
     d = b - a
@@ -242,6 +258,13 @@ def build_grid(
     gn, ge = float(goal[0]) - sn, float(goal[1]) - se
     res, margin = params.resolution_m, params.margin_m
     idx = _relevant(table, float(depth), params.depth_band_m)
+    pad = params.pad_m
+    i0 = math.floor((min(0.0, gn) - pad) / res)
+    i1 = math.ceil((max(0.0, gn) + pad) / res)
+    j0 = math.floor((min(0.0, ge) - pad) / res)
+    j1 = math.ceil((max(0.0, ge) + pad) / res)
+    buf = res * _SQRT2 / 2.0  # half the longest edge: beyond required + buf, no edge can come too close
+    idx = _near_grid(table, idx, sn, se, margin + buf, ((i0 - 1) * res, (i1 + 1) * res, (j0 - 1) * res, (j1 + 1) * res))
     on, oe = table[idx, 0] - sn, table[idx, 1] - se
     radius = table[idx, 3] / 2.0
     required = radius + margin
@@ -249,7 +272,7 @@ def build_grid(
 
     # the goal must be outside every obstacle and its margin: nothing can be planned there
     dgoal = np.hypot(on - gn, oe - ge)
-    for k in range(idx.size):
+    for k in np.nonzero(dgoal < required)[0]:  # the only ones either test below can hold for
         where = f"obstacle {int(idx[k])} at ({table[idx[k], 0]:.2f}, {table[idx[k], 1]:.2f})"
         if dgoal[k] < radius[k]:
             raise _NoPath(f"goal is inside {where}")
@@ -264,11 +287,6 @@ def build_grid(
         notes.append(f"start is {dstart[k] - radius[k]:.2f} m from the surface of obstacle {int(idx[k])}, "
                      f"inside the margin: leaving it")  # fmt: skip
 
-    pad = params.pad_m
-    i0 = math.floor((min(0.0, gn) - pad) / res)
-    i1 = math.ceil((max(0.0, gn) + pad) / res)
-    j0 = math.floor((min(0.0, ge) - pad) / res)
-    j1 = math.ceil((max(0.0, ge) + pad) / res)
     rows, cols = i1 - i0 + 3, j1 - j0 + 3
     if rows * cols > params.max_cells:
         raise _NoPath(f"grid of {rows * cols} cells exceeds max_cells={params.max_cells} "
@@ -278,7 +296,6 @@ def build_grid(
     state[0, :] = state[-1, :] = state[:, 0] = state[:, -1] = 0
     ns = (np.arange(rows) - 1 + i0) * res
     es = (np.arange(cols) - 1 + j0) * res
-    buf = res * _SQRT2 / 2.0  # half the longest edge: beyond required + buf, no edge can come too close
     near: dict[int, list[int]] = {}
     for k in range(idx.size):
         reach = required[k] + buf

@@ -13,6 +13,7 @@ import random
 from dataclasses import dataclass, field
 
 from common.events import TIME_TOLERANCE_S, EventQueue, ObstacleAnnouncement, Pending, flatten
+from common.geometry import DiscIndex
 from common.messages import BatteryState, GroundTruth, Scalar, Sensors, TargetDetection, TetherTension
 from common.scenario import (
     CableSnag,
@@ -74,6 +75,9 @@ class Simulator:
     vehicle: VehicleParams
     step_index: int = 0
     contacts_active: set[tuple[str, int | None]] = field(default_factory=set)
+    #: Contacts looked up in a spatial index of the obstacles (same answers as the full scan, which
+    #: ``False`` keeps for comparison: bench/scaling.py).
+    spatial_index: bool = True
 
     def __post_init__(self) -> None:
         sc = self.scenario
@@ -81,6 +85,7 @@ class Simulator:
         st = sc.vehicle.start
         self.state = State(st.north, st.east, st.depth, math.radians(st.heading), rpm=(0.0,) * self.params.n_thrusters)
         self.obstacles = [(o.id, o.north, o.east, o.depth, o.diameter) for o in sc.world.obstacles]
+        self._indexed: tuple[list[tuple[int, float, float, float, float]], DiscIndex] | None = None
         self.slope = (sc.world.seabed_slope.north, sc.world.seabed_slope.east)
         self.dt = sc.sim.step_s
         self.substeps = round(sc.sim.step_s * sc.sim.physics_hz)
@@ -103,6 +108,15 @@ class Simulator:
     @property
     def t(self) -> float:
         return round(self.step_index * self.dt, 9)
+
+    def obstacle_index(self) -> DiscIndex | None:
+        """The index of the current obstacle list (rebuilt when the list is replaced: new_obstacle events)."""
+        if not self.spatial_index:
+            return None
+        idx = self._indexed
+        if idx is None or idx[0] is not self.obstacles or idx[1].size != len(self.obstacles):
+            self._indexed = (self.obstacles, DiscIndex([(o[1], o[2], o[4] / 2.0) for o in self.obstacles]))
+        return self._indexed[1]  # type: ignore[index]
 
     def seabed_here(self, s: State | None = None) -> float:
         s = s or self.state
@@ -281,10 +295,11 @@ class Simulator:
         s = self.state
         scenario, obstacles, radius, slope = self.scenario, self.obstacles, self.params.hull_radius_m, self.slope
         flat = slope == (0.0, 0.0)
+        index = self.obstacle_index()
         for _ in range(self.substeps):
             s = step(s, rpm_cmd, env, self.params, h)
             seabed = env.seabed_depth if flat else scenario.seabed_at(s.north, s.east)
-            s, contacts = resolve_contacts(s, seabed, obstacles, radius, slope)
+            s, contacts = resolve_contacts(s, seabed, obstacles, radius, slope, index)
             for c in contacts:
                 tag = (c.what, c.obstacle_id)
                 if tag not in self.contacts_active and tag not in touching:

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from common.events import EventQueue
+from common.geometry import DiscIndex
 from common.messages import GroundTruth, ObstacleReport, VslamPose
 from common.scenario import NewObstacle, Obstacle, ObstacleFeedSpec, Scenario
 
@@ -36,9 +37,15 @@ def closest_obstacle(truth: GroundTruth, obstacles: list[Obstacle], range_m: flo
     return _report(truth, o.north, o.east, o.depth, o.diameter, d, o.id)
 
 
-def _closest(truth: GroundTruth, obstacles: list[Obstacle], range_m: float) -> tuple[float, Obstacle] | None:
+def _closest(
+    truth: GroundTruth, obstacles: list[Obstacle], range_m: float, index: DiscIndex | None = None
+) -> tuple[float, Obstacle] | None:
+    """The nearest obstacle within range, the first in list order on a tie. ``index`` (of ``obstacles``)
+    narrows the loop to those horizontally within range + radius, a superset of any within range, kept in
+    list order: the same answer as the scan."""
     best: tuple[float, Obstacle] | None = None
-    for o in obstacles:
+    cand = obstacles if index is None else [obstacles[i] for i in index.near(truth.north, truth.east, range_m)]
+    for o in cand:
         d = surface_distance(truth, o)
         if d <= range_m and (best is None or d < best[0]):
             best = (d, o)
@@ -105,6 +112,9 @@ class ObstacleFeed:
     schedule: EventQueue = field(default_factory=EventQueue)
     _added: list[Obstacle] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
+    #: Look the obstacles in range up in a spatial index (same reports as the full scan, which ``False``
+    #: keeps for comparison: bench/scaling.py).
+    spatial_index: bool = True
 
     def __post_init__(self) -> None:
         self.obstacles = list(self.obstacles)
@@ -124,6 +134,16 @@ class ObstacleFeed:
         )
         self._depth_noise = random.Random(f"vslam-pose-depth-{self.seed}")
         self._last_t: float | None = None
+        self._indexed: tuple[list[Obstacle], DiscIndex] | None = None
+
+    def obstacle_index(self) -> DiscIndex | None:
+        """The index of the current obstacle list (rebuilt when the list is replaced by _place)."""
+        if not self.spatial_index:
+            return None
+        idx = self._indexed
+        if idx is None or idx[0] is not self.obstacles or idx[1].size != len(self.obstacles):
+            self._indexed = (self.obstacles, DiscIndex.of_obstacles(self.obstacles))
+        return self._indexed[1]  # type: ignore[index]
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> ObstacleFeed:
@@ -170,7 +190,7 @@ class ObstacleFeed:
 
     def _obstacle(self, truth: GroundTruth, dt: float, off_n: float, off_e: float) -> ObstacleReport:
         sp = self.spec
-        best = _closest(truth, self.obstacles, sp.range_m)
+        best = _closest(truth, self.obstacles, sp.range_m, self.obstacle_index())
         seen = best is not None and (
             sp.detection_probability >= 1.0 or self._detect.random() < sp.detection_probability
         )
