@@ -14,17 +14,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import pddl
-import pddl.exceptions
-from lark import Lark, Transformer
-from pddl.logic.base import And, Not
-from pddl.logic.predicates import EqualTo, Predicate
-from pddl.parser import GRAMMAR_FILE, PARSERS_DIRECTORY
-from pddl.parser.base import BaseParser
-from pddl.parser.domain import DomainParser
-from pddl.parser.problem import ProblemParser
+from typing import TYPE_CHECKING
 
 from planner.limits import LimitReached
+
+if TYPE_CHECKING:
+    from pddl.parser.base import BaseParser
+
+# The `pddl` library (and lark under it) is imported only when a file goes through it: importing them
+# costs more than parsing a typical file on the fast path (planner.pddl_fast).
 
 SUPPORTED_REQUIREMENTS = {"strips", "typing", "negative-preconditions", "equality"}
 ROOT_TYPE = "object"
@@ -163,6 +161,10 @@ def _with_cache(cls: type[BaseParser]) -> BaseParser:
     real-time step that long; ``rov plan`` spent most of its time there); lark keeps the tables in a file
     keyed by the grammar's hash, so a changed grammar (another ``pddl`` release) is built anew. The
     file is a pickle, so it lives in the user's own cache directory, not in a shared temporary one."""
+    import pddl
+    from lark import Lark, Transformer
+    from pddl.parser import GRAMMAR_FILE, PARSERS_DIRECTORY
+
     where = cache_dir()
     if where is None:
         return cls()
@@ -189,11 +191,16 @@ def warm_parsers() -> None:
 def _parser(kind: str) -> Callable[[str], object]:
     """Building the library's lark parser costs more than parsing a small file: keep one per kind."""
     if kind not in _PARSERS:
+        from pddl.parser.domain import DomainParser
+        from pddl.parser.problem import ProblemParser
+
         _PARSERS[kind] = _with_cache(DomainParser if kind == "domain" else ProblemParser)
     return _PARSERS[kind]
 
 
 def _parse_with_lib(kind: str, path: str, text: str) -> object:
+    import pddl.exceptions
+
     low = text.lower()  # PDDL is case-insensitive; the library's keywords are not
     for _ in range(len(SUPPORTED_REQUIREMENTS) + 1):
         try:
@@ -243,6 +250,9 @@ def _type_of(tags: frozenset[str], path: str, what: str) -> str:
 
 def _literals(f: object, path: str, text: str, where: str) -> tuple[list[Literal], list[Equality]]:
     """Flatten a conjunction of literals and (in)equalities; refuse anything else."""
+    from pddl.logic.base import And, Not
+    from pddl.logic.predicates import EqualTo, Predicate
+
     lits: list[Literal] = []
     eqs: list[Equality] = []
 
@@ -281,11 +291,60 @@ def _effects(f: object, path: str, text: str, where: str) -> tuple[list[Atom], l
     return [lit.atom for lit in lits if lit.positive], [lit.atom for lit in lits if not lit.positive]
 
 
-def parse_domain(path: str | Path) -> Domain:
-    path = str(path)
-    text = _read(path)
+#: Parsed files are checked by the same code whichever parser read them; the fast path's output for
+#: one action: (name, params, pre, eqs, add, delete).
+RawAction = tuple[str, list[tuple[str, str]], list[Literal], list[Equality], list[Atom], list[Atom]]
+
+
+@dataclass
+class RawDomain:
+    """What a parser read from a domain file, before the checks of :func:`_build_domain`."""
+
+    name: str
+    requirements: set[str]
+    parents: dict[str, str]
+    constants: dict[str, str]
+    predicates: dict[str, int]
+    actions: list[RawAction]  # sorted by name
+
+
+@dataclass
+class RawProblem:
+    """What a parser read from a problem file, before the checks of :func:`_build_problem`."""
+
+    name: str
+    domain_name: str
+    objects: list[tuple[str, str]]  # (name, type) in the file's order
+    init: list[Atom]
+    goal: list[Literal]
+    goal_eqs: list[Equality]
+
+
+def _fast_enabled() -> bool:
+    """ROV_PDDL_FAST=0 sends every file through the `pddl` library (e.g. to compare the two)."""
+    return os.environ.get("ROV_PDDL_FAST", "1") != "0"
+
+
+def _raw_domain_from_lib(path: str, text: str) -> RawDomain:
     d = _parse_with_lib("domain", path, text)
     reqs = {str(r).lstrip(":").lower() for r in d.requirements}  # type: ignore[attr-defined]
+    parents = {str(k).lower(): (str(v).lower() if v else ROOT_TYPE) for k, v in d.types.items()}  # type: ignore[attr-defined]
+    constants = {_name(c): _type_of(c.type_tags, path, f"constant {_name(c)}") for c in d.constants}  # type: ignore[attr-defined]
+    predicates = {_name(p): len(p.terms) for p in d.predicates}  # type: ignore[attr-defined]
+    actions: list[RawAction] = []
+    for a in sorted(d.actions, key=_name):  # type: ignore[attr-defined]  # a set: fix the order
+        name = _name(a)
+        where = f"action {name}"
+        params = [(_term(v), _type_of(v.type_tags, path, f"{where} parameter {_term(v)}")) for v in a.parameters]
+        pre, eqs = _literals(a.precondition, path, text, f"{where} precondition")
+        add, delete = _effects(a.effect, path, text, f"{where} effect")
+        actions.append((name, params, pre, eqs, add, delete))
+    return RawDomain(_name(d), reqs, parents, constants, predicates, actions)
+
+
+def _build_domain(raw: RawDomain, path: str, text: str) -> Domain:
+    """The checks the `pddl` library leaves undone, on what either parser read."""
+    reqs, predicates, constants = raw.requirements, raw.predicates, raw.constants
     bad = sorted(reqs - SUPPORTED_REQUIREMENTS)
     if bad:
         raise PlanningInputError(
@@ -294,17 +353,10 @@ def parse_domain(path: str | Path) -> Domain:
             + ", ".join(":" + s for s in sorted(SUPPORTED_REQUIREMENTS)),
             _line(text, r":requirements"),
         )
-    parents = {str(k).lower(): (str(v).lower() if v else ROOT_TYPE) for k, v in d.types.items()}  # type: ignore[attr-defined]
-    constants = {_name(c): _type_of(c.type_tags, path, f"constant {_name(c)}") for c in d.constants}  # type: ignore[attr-defined]
-    predicates = {_name(p): len(p.terms) for p in d.predicates}  # type: ignore[attr-defined]
-    known_types = set(parents) | {ROOT_TYPE}
+    known_types = set(raw.parents) | {ROOT_TYPE}
     actions: list[ActionSchema] = []
-    for a in sorted(d.actions, key=_name):  # type: ignore[attr-defined]  # a set: fix the order
-        name = _name(a)
+    for name, params, pre, eqs, add, delete in raw.actions:
         where = f"action {name}"
-        params = [(_term(v), _type_of(v.type_tags, path, f"{where} parameter {_term(v)}")) for v in a.parameters]
-        pre, eqs = _literals(a.precondition, path, text, f"{where} precondition")
-        add, delete = _effects(a.effect, path, text, f"{where} effect")
         pvars = {v for v, _ in params}
         for v, t in params:
             if t not in known_types:
@@ -347,28 +399,66 @@ def parse_domain(path: str | Path) -> Domain:
         if eqs and "equality" not in reqs:
             raise PlanningInputError(path, f"{where}: '=' without :equality", _line(text, r":requirements"))
         actions.append(ActionSchema(name, params, pre, eqs, add, delete))
-    return Domain(_name(d), reqs, parents, constants, predicates, actions, path)
+    return Domain(raw.name, reqs, raw.parents, constants, predicates, actions, path)
+
+
+def _fast_or_none(kind: str, text: str, *args: object) -> object | None:
+    """The fast path's reading, or None when it leaves the file to the library."""
+    if not _fast_enabled():
+        return None
+    from planner import pddl_fast
+
+    return pddl_fast.read_domain(text) if kind == "domain" else pddl_fast.read_problem(text, *args)
+
+
+def parse_domain(path: str | Path) -> Domain:
+    return parse_domain_text(_read(str(path)), str(path))
+
+
+def parse_domain_text(text: str, path: str = "<domain>") -> Domain:
+    """A domain from text; ``path`` names it in errors.
+
+    The fast path (:mod:`planner.pddl_fast`) reads the common subset (STRIPS, typing, negative
+    preconditions, equality, written plainly); whatever it does not read, and every file it reads but
+    that then fails a check, goes through the `pddl` library, the parser of record, whose reading or
+    error is the answer. The tests check both give the same domain on every file the fast path reads."""
+    raw = _fast_or_none("domain", text)
+    if isinstance(raw, RawDomain):
+        try:
+            return _build_domain(raw, path, text)
+        except PlanningInputError:
+            pass  # the error, if any, is the library's path's to report
+    return _build_domain(_raw_domain_from_lib(path, text), path, text)
 
 
 def parse_problem(path: str | Path, domain: Domain) -> Problem:
     return parse_problem_text(_read(str(path)), domain, str(path))
 
 
-def parse_problem_text(text: str, domain: Domain, path: str = "<problem>") -> Problem:
-    """A problem from text (the ROV layers generate theirs); ``path`` names it in errors."""
+def _raw_problem_from_lib(path: str, text: str) -> RawProblem:
+    from pddl.logic.predicates import Predicate
+
     p = _parse_with_lib("problem", path, text)
-    dname = str(p.domain_name).lower()  # type: ignore[attr-defined]
+    objects = [(_name(o), _type_of(o.type_tags, path, f"object {_name(o)}")) for o in p.objects]  # type: ignore[attr-defined]
+    init = []
+    for f in p.init:  # type: ignore[attr-defined]
+        if not isinstance(f, Predicate):
+            raise PlanningInputError(path, f"init: {f} is not a ground atom", _line(text, r":init"))
+        init.append(Atom(_name(f), tuple(_term(t) for t in f.terms)))
+    goal, geqs = _literals(p.goal, path, text, "goal")  # type: ignore[attr-defined]
+    return RawProblem(_name(p), str(p.domain_name).lower(), objects, init, goal, geqs)  # type: ignore[attr-defined]
+
+
+def _build_problem(raw: RawProblem, domain: Domain, path: str, text: str) -> Problem:
+    dname = raw.domain_name
     if dname != domain.name:
         raise PlanningInputError(path, f"problem is for domain {dname}, not {domain.name}", _line(text, r":domain"))
     objects = dict(domain.constants)
     known_types = set(domain.parents) | {ROOT_TYPE}
-    for o in p.objects:  # type: ignore[attr-defined]
-        t = _type_of(o.type_tags, path, f"object {_name(o)}")
+    for o, t in raw.objects:
         if t not in known_types:
-            raise PlanningInputError(
-                path, f"object {_name(o)} has undeclared type {t}", _line(text, rf"\b{re.escape(_name(o))}\b")
-            )
-        objects[_name(o)] = t
+            raise PlanningInputError(path, f"object {o} has undeclared type {t}", _line(text, rf"\b{re.escape(o)}\b"))
+        objects[o] = t
 
     def check(atom: Atom, where: str) -> Atom:
         if atom.predicate not in domain.predicates:
@@ -390,12 +480,8 @@ def parse_problem_text(text: str, domain: Domain, path: str = "<problem>") -> Pr
                 )
         return atom
 
-    init = []
-    for f in p.init:  # type: ignore[attr-defined]
-        if not isinstance(f, Predicate):
-            raise PlanningInputError(path, f"init: {f} is not a ground atom", _line(text, r":init"))
-        init.append(check(Atom(_name(f), tuple(_term(t) for t in f.terms)), "init"))
-    goal, geqs = _literals(p.goal, path, text, "goal")  # type: ignore[attr-defined]
+    init = [check(a, "init") for a in raw.init]
+    goal = raw.goal
     for lit in goal:
         check(lit.atom, "goal")
     if any(not lit.positive for lit in goal) and "negative-preconditions" not in domain.requirements:
@@ -403,4 +489,16 @@ def parse_problem_text(text: str, domain: Domain, path: str = "<problem>") -> Pr
             path, "negative goal without :negative-preconditions in the domain", _line(text, r":goal")
         )
     init.sort(key=str)  # the library hands back sets; a fixed order keeps grounding deterministic
-    return Problem(_name(p), dname, objects, init, goal, geqs, path)
+    return Problem(raw.name, dname, objects, init, goal, raw.goal_eqs, path)
+
+
+def parse_problem_text(text: str, domain: Domain, path: str = "<problem>") -> Problem:
+    """A problem from text (the ROV layers generate theirs); ``path`` names it in errors. The fast path
+    and the library as for :func:`parse_domain_text`."""
+    raw = _fast_or_none("problem", text, domain.requirements)
+    if isinstance(raw, RawProblem):
+        try:
+            return _build_problem(raw, domain, path, text)
+        except PlanningInputError:
+            pass
+    return _build_problem(_raw_problem_from_lib(path, text), domain, path, text)

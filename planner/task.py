@@ -10,8 +10,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
-
 #: Up to this many successor buckets, scan them; beyond, walk the set bits of the state.
 SCAN_BUCKETS = 64
 #: Layers of at least this many states are expanded with numpy (tasks of at most 64 facts); below,
@@ -216,6 +214,8 @@ class Task:
         applicability matrix and the successors as uint64 array operations, operators in the order
         :meth:`successors` uses (preconditionless first, then by bucket), so row-major order is its
         order."""
+        import numpy as np  # here, not at the top: `rov plan` on a small task never needs it (~100 ms)
+
         tables = self._np
         if tables is None:
             order = [op for *_, op in (self._always.rows if self._always else ())]
