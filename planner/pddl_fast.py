@@ -33,14 +33,13 @@ Sexp = str | list["Sexp"]
 
 #: The words of the library's grammar (grammar.lark): a name equal to one is left to the library,
 #: which refuses some of them as names. A superset of the library's symbol table (a test checks).
-KEYWORDS = frozenset(
-    """( ) define domain problem :domain :requirements :types :constants :predicates :functions :action
+_GRAMMAR_WORDS = """( ) define domain problem :domain :requirements :types :constants :predicates :functions :action
     :parameters :precondition :effect :derived :objects :init :goal :metric forall exists when object and or
     not imply either oneof = >= > <= < - + * / assign scale-up scale-down increase decrease maximize minimize
     total-cost number :strips :typing :equality :adl :non-deterministic :negative-preconditions
     :disjunctive-preconditions :derived-predicates :conditional-effects :existential-preconditions
-    :universal-preconditions :quantified-preconditions :numeric-fluents :fluents :action-costs""".split()
-)
+    :universal-preconditions :quantified-preconditions :numeric-fluents :fluents :action-costs"""
+KEYWORDS = frozenset(_GRAMMAR_WORDS.split())
 SUPPORTED = {"strips", "typing", "negative-preconditions", "equality"}
 _NAME = re.compile(r"[a-z][a-z0-9_-]*\Z")
 _TOKEN = re.compile(r"[()]|[^\s()]+")
