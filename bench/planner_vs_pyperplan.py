@@ -18,10 +18,20 @@ every method. `--coverage` also checks that every task pyperplan solves with gbf
 by ours (slow: it runs pyperplan on every task, in subprocesses with a timeout): the tasks in
 tests/data/pddl by default, or every task of a full copy of pyperplan's benchmarks with --pddl-root.
 
+Second baseline: Fast Downward (a bench-only dependency: pip install up-fast-downward, whose wheel
+ships the `downward` search binary and the `fast-downward.py` driver), on the gbf/hff sample: FD runs
+`fast-downward.py DOMAIN PROBLEM --search "eager_greedy([ff()])"` (eager greedy best-first on hFF, as
+our gbfs/hff) and `rov plan DOMAIN PROBLEM` (gbfs/hff by default) runs beside it, each as a subprocess
+timed from start to exit with perf_counter ("e2e": interpreter start-up, imports, parsing, grounding or
+FD's translation, search, printing the plan), interleaved, the fastest of --repeat kept. "search" is
+FD's own "Search time" from its log and ours from `rov plan`'s summary line. Target: `rov plan` end to
+end no slower than Fast Downward on every task of the sample. Without the wheel the bench says so and
+runs the pyperplan part; `--only-fd` runs just this part.
+
 The IPC tasks are read from tests/data/pddl, which holds exactly the ones named here
 (tests/data/pddl/README.md says where they come from).
 
-    python bench/planner_vs_pyperplan.py [--quick] [--coverage [--pddl-root DIR]] [--repeat N]
+    python bench/planner_vs_pyperplan.py [--quick] [--coverage [--pddl-root DIR]] [--repeat N] [--only-fd]
 
 Ours runs with the C accelerator when it is built (the first line printed says which path is in use);
 ROV_PLANNER_PURE=1 times the pure-Python path instead.
@@ -30,12 +40,15 @@ ROV_PLANNER_PURE=1 times the pure-Python path instead.
 from __future__ import annotations
 
 import argparse
+import compileall
+import importlib.util
 import json
 import logging
 import re
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -247,6 +260,91 @@ def coverage(timeout: float, per_domain: int | None = None, root: Path = PDDL) -
     return not missed
 
 
+def fd_driver() -> Path | None:
+    """The `fast-downward.py` driver of the up-fast-downward wheel, if installed (found without importing
+    the package, whose __init__ needs the unified-planning library)."""
+    spec = importlib.util.find_spec("up_fast_downward")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    driver = Path(next(iter(spec.submodule_search_locations))) / "downward" / "fast-downward.py"
+    return driver if driver.is_file() else None
+
+
+def _rov_command() -> list[str]:
+    rov = Path(sys.executable).with_name("rov")  # the console script a user runs
+    return [str(rov)] if rov.is_file() else [sys.executable, "-m", "rov.cli"]
+
+
+def fd_process(driver: Path, domain: Path, problem: Path) -> dict[str, object]:
+    """Fast Downward, whole process, in a scratch directory (it writes output.sas and sas_plan)."""
+    with tempfile.TemporaryDirectory(prefix="fd-bench-") as tmp:
+        t0 = time.perf_counter()
+        cmd = [sys.executable, str(driver), str(domain), str(problem), "--search", "eager_greedy([ff()])"]
+        out = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp, timeout=600)
+        e2e = time.perf_counter() - t0
+    log = out.stdout + out.stderr
+    search = re.search(r"\] Search time: ([0-9.]+)s", log)
+    length = re.search(r"Plan length: (\d+) step", log)
+    expanded = re.search(r"Expanded (\d+) state", log)
+    return {"e2e": e2e, "search": float(search.group(1)) if search else float("nan"),
+            "length": int(length.group(1)) if length else None,
+            "expanded": int(expanded.group(1)) if expanded else None, "ok": out.returncode == 0}  # fmt: skip
+
+
+_SUMMARY = re.compile(r"; (\d+) steps, (\d+) expanded.*parse ([0-9.]+) ms, ground ([0-9.]+) ms, search ([0-9.]+) ms")
+
+
+def rov_process(domain: Path, problem: Path, env: dict[str, str] | None = None) -> dict[str, object]:
+    """`rov plan DOMAIN PROBLEM`, whole process, timed the same way as Fast Downward's."""
+    t0 = time.perf_counter()
+    out = subprocess.run([*_rov_command(), "plan", str(domain), str(problem)], capture_output=True, text=True,
+                         cwd=ROOT, timeout=600, env=env)  # fmt: skip
+    e2e = time.perf_counter() - t0
+    m = _SUMMARY.search(out.stderr)
+    if m is None:
+        return {"e2e": e2e, "search": float("nan"), "parse": float("nan"), "length": None, "expanded": None,
+                "ok": False}  # fmt: skip
+    return {"e2e": e2e, "length": int(m.group(1)), "expanded": int(m.group(2)), "parse": float(m.group(3)) / 1000,
+            "search": float(m.group(5)) / 1000, "ok": out.returncode == 0}  # fmt: skip
+
+
+def compare_fd(tasks: list[str], repeat: int) -> bool:
+    """`rov plan` against Fast Downward, both whole processes, on the gbf/hff sample."""
+    driver = fd_driver()
+    if driver is None:
+        print("Fast Downward is not installed (pip install up-fast-downward): its baseline is skipped\n")
+        return True
+    # pip byte-compiled FD's translator at install; byte-compile ours too (an editable checkout run with
+    # PYTHONDONTWRITEBYTECODE=1 would otherwise compile every module in every run, ~0.1 s)
+    for pkg in ("planner", "rov", "common"):
+        compileall.compile_dir(str(ROOT / pkg), quiet=1)
+    print(f"\nrov plan (gbfs/hff) against Fast Downward (eager_greedy([ff()]), {driver}), whole processes, "
+          f"best of {repeat} interleaved runs:")  # fmt: skip
+    print(f"{'task':<18} {'our e2e':>8} {'FD e2e':>8} {'FD/our':>6}  {'our search':>10} {'FD search':>9} {'FD/our':>6}"
+          f"  {'our parse':>9}  {'our len':>7} {'FD len':>6}")  # fmt: skip
+    ratios, slower = [], []
+    for name in tasks:
+        d, p = task_files(name)
+        ours, fd = [], []
+        for _ in range(repeat):
+            ours.append(rov_process(d, p))
+            fd.append(fd_process(driver, d, p))
+        o, f = min(ours, key=lambda r: r["e2e"]), min(fd, key=lambda r: r["e2e"])
+        os_, fs = min(r["search"] for r in ours), min(r["search"] for r in fd)
+        x = f["e2e"] / o["e2e"]
+        ratios.append(x)
+        if x < 1.0 or not o["ok"]:
+            slower.append(name)
+        print(f"{name:<18} {fmt_ms(o['e2e'])} {fmt_ms(f['e2e'])} {x:6.2f}  {fmt_ms(os_):>10} {fmt_ms(fs):>9} "
+              f"{fs / max(os_, 1e-9):6.1f}  {fmt_ms(o['parse']):>9}  {o['length']!s:>7} "
+              f"{f['length']!s:>6}")  # fmt: skip
+    print(f"e2e speed-up against Fast Downward: median {statistics.median(ratios):.2f}x, min {min(ratios):.2f}x "
+          f"(FD e2e / our e2e; slower on: {slower or 'none'})")  # fmt: skip
+    ok = not slower
+    print(f"rov plan end to end no slower than Fast Downward on the sample: {'PASS' if ok else 'FAIL'}\n")
+    return ok
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="small tasks only, best of 3 (--repeat) interleaved runs")
@@ -256,7 +354,11 @@ def main() -> int:
     ap.add_argument("--pddl-root", type=Path, default=PDDL, metavar="DIR",
                     help="coverage: the tasks to run, one directory per domain (default: tests/data/pddl)")  # fmt: skip
     ap.add_argument("--repeat", type=int, default=3, help="runs per measurement; the fastest counts")
+    ap.add_argument("--only-fd", action="store_true", help="run just the Fast Downward comparison")
     a = ap.parse_args()
+    fd_tasks = SMALL + ([] if a.quick else LARGER)
+    if a.only_fd:
+        return 0 if compare_fd(fd_tasks, a.repeat) else 1
     try:
         import pyperplan  # noqa: F401
     except ImportError:
@@ -276,6 +378,7 @@ def main() -> int:
         "bfs": thesis + sorted(BLIND_OK),
     }
     ok = compare(tasks, repeat)
+    ok &= compare_fd(fd_tasks, repeat)
     ok &= thesis_methods(repeat)
     if a.coverage:
         ok &= coverage(60.0, a.coverage_tasks, a.pddl_root)
