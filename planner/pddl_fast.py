@@ -12,7 +12,8 @@ reading is turned into, and gives up (returns None) on anything else, so that th
 - anything the library itself would check and might refuse: a duplicate name in a typed list, a name
   that is one of the grammar's keywords, an explicit ``object`` type tag, a type tag without
   ``:typing``, a constant not declared, a requirement outside the supported four;
-- an empty ``()`` precondition or effect (the library reads it as an empty ``or``).
+- an empty ``()`` precondition or effect (the library reads it as an empty ``or``), or none at all
+  (the library fails on an action without both).
 
 Where the library is lenient, this reader does what it does: a type hierarchy or ``=`` without the
 requirement declared adds it (as :func:`planner.pddl_io._parse_with_lib` does), nested conjunctions
@@ -223,19 +224,12 @@ def _action(args: list[Sexp], constants: dict[str, str], types_used: list[str]) 
     params = _typed(args[2], item=str)
     types_used += [t for _, t in params if t is not None]
     rest = args[3:]
-    pre, eff = _Conj(), _Conj()
-    if rest[:1] == [":precondition"]:
-        if len(rest) < 2 or rest[1] == []:
-            raise _GiveUp
-        _gd(rest[1], constants, pre)
-        rest = rest[2:]
-    if rest[:1] == [":effect"]:
-        if len(rest) < 2 or rest[1] == []:
-            raise _GiveUp
-        _effect(rest[1], constants, eff)
-        rest = rest[2:]
-    if rest:
+    # the grammar makes both optional, but the library (0.5) fails on an action without either
+    if len(rest) != 4 or rest[0] != ":precondition" or rest[2] != ":effect" or [] in (rest[1], rest[3]):
         raise _GiveUp
+    pre, eff = _Conj(), _Conj()
+    _gd(rest[1], constants, pre)
+    _effect(rest[3], constants, eff)
     add = [lit.atom for lit in eff.lits if lit.positive]
     delete = [lit.atom for lit in eff.lits if not lit.positive]
     ps = [(v, t or ROOT_TYPE) for v, t in params]

@@ -203,7 +203,12 @@ def _parse_with_lib(kind: str, path: str, text: str) -> object:
     low = text.lower()  # PDDL is case-insensitive; the library's keywords are not
     for _ in range(len(SUPPORTED_REQUIREMENTS) + 1):
         try:
-            return _parser(kind)(low)
+            parser = _parser(kind)
+            # The library's transformer keeps what it read of the last file (its requirements, types,
+            # constants and objects) and a file without such a section would be read against them:
+            # the same text then parsed differently the second time. Reset it before every file.
+            parser._transformer.__init__()  # type: ignore[attr-defined, misc]
+            return parser(low)
         except pddl.exceptions.PDDLMissingRequirementError as exc:
             _PARSERS.pop(kind, None)  # the library's parser keeps state from a failed parse
             # Like pyperplan, accept a supported feature used without being declared (many IPC
