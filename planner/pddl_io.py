@@ -207,7 +207,9 @@ def _parse_with_lib(kind: str, path: str, text: str) -> object:
             # The library's transformer keeps what it read of the last file (its requirements, types,
             # constants and objects) and a file without such a section would be read against them:
             # the same text then parsed differently the second time. Reset it before every file.
-            parser._transformer.__init__()  # type: ignore[attr-defined, misc]
+            transformer = getattr(parser, "_transformer", None)  # None: a stand-in parser (tests)
+            if transformer is not None:
+                transformer.__init__()
             return parser(low)
         except pddl.exceptions.PDDLMissingRequirementError as exc:
             _PARSERS.pop(kind, None)  # the library's parser keeps state from a failed parse

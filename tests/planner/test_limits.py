@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 
-from planner import api, grounding, pddl_io
+from planner import api, grounding, pddl_fast, pddl_io
 from planner import search as search_mod
 from planner import task as task_mod
 from planner.api import plan_files, plan_task, resolve
@@ -253,12 +253,18 @@ def test_a_limit_inside_the_pddl_parser_is_not_a_parse_error(tmp_path, monkeypat
         (MemoryError(), "memory", "out of memory while parsing"),
     ]:
 
-        def boom(text: str, exc: BaseException = exc) -> None:
+        def boom(*args: object, exc: BaseException = exc) -> None:
             raise exc
 
-        monkeypatch.setattr(pddl_io, "_parser", lambda kind: boom)
-        r = plan_files(d, p, time_limit_s=3)
-        assert (r.limit, r.phase, r.reason) == (kind, "parsing", reason)
+        with monkeypatch.context() as m:  # the library's parser (the fast reader off)
+            m.setenv("ROV_PDDL_FAST", "0")
+            m.setattr(pddl_io, "_parser", lambda kind: boom)
+            r = plan_files(d, p, time_limit_s=3)
+            assert (r.limit, r.phase, r.reason) == (kind, "parsing", reason)
+        with monkeypatch.context() as m:  # the fast reader: neither is taken for "not in its subset"
+            m.setattr(pddl_fast, "_read_domain", boom)
+            r = plan_files(d, p, time_limit_s=3)
+            assert (r.limit, r.phase, r.reason) == (kind, "parsing", reason)
 
 
 def test_a_memory_error_while_grounding_is_reported_as_such(tmp_path, monkeypatch):
