@@ -327,8 +327,134 @@ class RawProblem:
 
 
 def _fast_enabled() -> bool:
-    """ROV_PDDL_FAST=0 sends every file through the `pddl` library (e.g. to compare the two)."""
+    """ROV_PDDL_FAST=0 sends every file through the `pddl` library, without the fast reader and
+    without the cache of its readings (e.g. to compare the two)."""
     return os.environ.get("ROV_PDDL_FAST", "1") != "0"
+
+
+#: Bump when the cached form of a reading changes (the key also covers this module's source and the
+#: `pddl` release, so a new release or an edit here is a miss, never a stale hit).
+READING_CACHE_FORMAT = 1
+
+
+def _reading_cache_file(kind: str, text: str) -> Path | None:
+    """Where the library's reading of ``text`` is kept between processes: ``<cache_dir>/parsed/<key>.json``,
+    the key a SHA-256 of the kind, the text, this module and the `pddl` release (its version file, found
+    without importing the library). The directory is safe to delete; None when there is no cache."""
+    if not _fast_enabled():
+        return None
+    where = cache_dir()
+    if where is None:
+        return None
+    import hashlib
+    import importlib.util
+
+    spec = importlib.util.find_spec("pddl")
+    if spec is None or spec.origin is None:
+        return None
+    h = hashlib.sha256(f"{kind}\0{READING_CACHE_FORMAT}\0".encode())
+    for f in (Path(spec.origin).with_name("__version__.py"), Path(__file__)):
+        try:
+            h.update(f.read_bytes())
+        except OSError:
+            return None
+    h.update(b"\0" + text.encode())
+    return where / "parsed" / f"{h.hexdigest()}.json"
+
+
+def _atoms_json(atoms: list[Atom]) -> list[object]:
+    return [[a.predicate, list(a.args)] for a in atoms]
+
+
+def _lits_json(lits: list[Literal]) -> list[object]:
+    return [[lit.atom.predicate, list(lit.atom.args), lit.positive] for lit in lits]
+
+
+def _eqs_json(eqs: list[Equality]) -> list[object]:
+    return [[e.left, e.right, e.positive] for e in eqs]
+
+
+def _atoms(xs: list) -> list[Atom]:
+    return [Atom(str(p), tuple(map(str, args))) for p, args in xs]
+
+
+def _lits(xs: list) -> list[Literal]:
+    return [Literal(Atom(str(p), tuple(map(str, args))), bool(pos)) for p, args, pos in xs]
+
+
+def _eqs(xs: list) -> list[Equality]:
+    return [Equality(str(a), str(b), bool(pos)) for a, b, pos in xs]
+
+
+def _reading_to_json(raw: RawDomain | RawProblem) -> dict[str, object]:
+    if isinstance(raw, RawDomain):
+        return {
+            "name": raw.name,
+            "requirements": sorted(raw.requirements),
+            "parents": raw.parents,
+            "constants": raw.constants,
+            "predicates": raw.predicates,
+            "actions": [
+                [n, [list(p) for p in ps], _lits_json(pre), _eqs_json(eqs), _atoms_json(add), _atoms_json(dele)]
+                for n, ps, pre, eqs, add, dele in raw.actions
+            ],
+        }
+    return {
+        "name": raw.name,
+        "domain_name": raw.domain_name,
+        "objects": [list(o) for o in raw.objects],
+        "init": _atoms_json(raw.init),
+        "goal": _lits_json(raw.goal),
+        "goal_eqs": _eqs_json(raw.goal_eqs),
+    }
+
+
+def _reading_from_json(kind: str, j: dict) -> RawDomain | RawProblem:
+    if kind == "domain":
+        actions: list[RawAction] = [
+            (str(n), [(str(v), str(t)) for v, t in ps], _lits(pre), _eqs(eqs), _atoms(add), _atoms(dele))
+            for n, ps, pre, eqs, add, dele in j["actions"]
+        ]
+        return RawDomain(
+            str(j["name"]),
+            set(map(str, j["requirements"])),
+            dict(j["parents"]),
+            dict(j["constants"]),
+            {str(k): int(v) for k, v in j["predicates"].items()},
+            actions,
+        )
+    return RawProblem(
+        str(j["name"]),
+        str(j["domain_name"]),
+        [(str(n), str(t)) for n, t in j["objects"]],
+        _atoms(j["init"]),
+        _lits(j["goal"]),
+        _eqs(j["goal_eqs"]),
+    )
+
+
+def _lib_reading(kind: str, path: str, text: str) -> RawDomain | RawProblem:
+    """The `pddl` library's reading of ``text``, from the cache when this exact text (and library, and
+    reader) was read before. Only readings are kept; a file the library refuses is parsed again, so its
+    error is always the library's own."""
+    import json
+
+    where = _reading_cache_file(kind, text)
+    if where is not None:
+        try:
+            return _reading_from_json(kind, json.loads(where.read_text()))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):  # a miss, or a damaged entry
+            pass
+    raw = _raw_domain_from_lib(path, text) if kind == "domain" else _raw_problem_from_lib(path, text)
+    if where is not None:
+        try:
+            where.parent.mkdir(mode=0o700, exist_ok=True)
+            tmp = where.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(_reading_to_json(raw)))
+            os.replace(tmp, where)  # whole or not at all, for a reader in another process
+        except OSError:
+            pass
+    return raw
 
 
 def _raw_domain_from_lib(path: str, text: str) -> RawDomain:
@@ -434,7 +560,7 @@ def parse_domain_text(text: str, path: str = "<domain>") -> Domain:
             return _build_domain(raw, path, text)
         except PlanningInputError:
             pass  # the error, if any, is the library's path's to report
-    return _build_domain(_raw_domain_from_lib(path, text), path, text)
+    return _build_domain(_lib_reading("domain", path, text), path, text)  # type: ignore[arg-type]
 
 
 def parse_problem(path: str | Path, domain: Domain) -> Problem:
@@ -507,4 +633,4 @@ def parse_problem_text(text: str, domain: Domain, path: str = "<problem>") -> Pr
             return _build_problem(raw, domain, path, text)
         except PlanningInputError:
             pass
-    return _build_problem(_raw_problem_from_lib(path, text), domain, path, text)
+    return _build_problem(_lib_reading("problem", path, text), domain, path, text)  # type: ignore[arg-type]

@@ -285,3 +285,49 @@ def test_rov_plan_imports_neither_the_pddl_library_nor_numpy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_the_librarys_readings_are_cached_by_content_and_a_changed_file_is_read_again(tmp_path, monkeypatch):
+    """A file the fast reader leaves to the library (here a problem with its own :requirements) is
+    read by the library once; later reads of the same text come from the cache, without the library;
+    a changed file, or a damaged entry, is read by the library again."""
+    monkeypatch.setenv("ROV_CACHE_DIR", str(tmp_path / "cache"))
+    d = pddl_io.parse_domain_text(DOMAIN.replace(":typing)", ":typing :negative-preconditions)"))
+    path = tmp_path / "p.pddl"
+    path.write_text(PROBLEM.replace("(:objects", "(:requirements :strips) (:objects"))
+    assert pddl_fast.read_problem(path.read_text(), d.requirements) is None
+    first = pddl_io.parse_problem(path, d)
+    entries = list((tmp_path / "cache" / "parsed").glob("*.json"))
+    assert len(entries) == 1
+
+    read_by_library = []
+    real = pddl_io._raw_problem_from_lib
+
+    def counting(p: str, text: str) -> pddl_io.RawProblem:
+        read_by_library.append(p)
+        return real(p, text)
+
+    monkeypatch.setattr(pddl_io, "_raw_problem_from_lib", counting)
+    assert pddl_io.parse_problem(path, d) == first and read_by_library == []  # from the cache
+
+    path.write_text(path.read_text().replace("a b - place", "a b c - place"))  # the file changes
+    changed = pddl_io.parse_problem(path, d)
+    assert read_by_library == [str(path)] and changed.objects["c"] == "place" and changed != first
+    assert len(list((tmp_path / "cache" / "parsed").glob("*.json"))) == 2
+
+    entries[0].write_text("{not json")  # a damaged entry is a miss, read and written again
+    path.write_text(path.read_text().replace("a b c - place", "a b - place"))
+    assert pddl_io.parse_problem(path, d) == first and len(read_by_library) == 2
+    assert pddl_io.parse_problem(path, d) == first and len(read_by_library) == 2
+
+    monkeypatch.setenv("ROV_PDDL_FAST", "0")  # the library, uncached
+    assert pddl_io.parse_problem(path, d) == first and len(read_by_library) == 3
+
+
+def test_the_librarys_refusals_are_not_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("ROV_CACHE_DIR", str(tmp_path / "cache"))
+    text = LEFT_TO_THE_LIBRARY["disjunction"]
+    for _ in range(2):
+        with pytest.raises(PlanningInputError, match=r"unsupported requirement: .*:disjunctive-preconditions"):
+            pddl_io.parse_domain_text(text, "<d>")
+    assert not list((tmp_path / "cache").glob("parsed/*.json"))
