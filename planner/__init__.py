@@ -4,9 +4,10 @@ delete-relaxation heuristics (blind, hmax, hadd, hff with FF's helpful actions),
 limits, a plan validator and an optional C accelerator. It knows nothing of ROVs or zenoh: Frigg's
 domains and problem builders are in ``services.frigg_autonomy.planning``.
 
-Modules, bottom up: ``limits`` (time / memory budget), ``pddl_io`` (parsing), ``task`` (the bit-set
-STRIPS task), ``grounding``, ``heuristics``, ``search``, ``backend`` (the speed backend, C or pure
-Python, chosen once), ``api`` (the front door), ``validate``. docs/planner.md describes them.
+Modules, bottom up: ``limits`` (time / memory budget), ``pddl_io`` (parsing, with the fast reader
+``pddl_fast`` in front of the ``pddl`` library), ``task`` (the bit-set STRIPS task), ``grounding``,
+``heuristics``, ``search``, ``backend`` (the speed backend, C or pure Python, chosen once), ``api``
+(the front door), ``validate``. docs/planner.md describes them.
 
     from planner import plan_files
     r = plan_files("domain.pddl", "problem.pddl", "gbfs", "hff")
