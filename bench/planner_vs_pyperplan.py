@@ -333,8 +333,8 @@ def compare_fd(tasks: list[str], repeat: int) -> bool:
         os_, fs = min(r["search"] for r in ours), min(r["search"] for r in fd)
         x = f["e2e"] / o["e2e"]
         ratios.append(x)
-        if x < 1.0 or not o["ok"]:
-            slower.append(name)
+        if x < 1.0 or not o["ok"] or not f["ok"]:  # a failed run is not a time to compare
+            slower.append(name if o["ok"] and f["ok"] else f"{name} (failed: {'ours' if not o['ok'] else 'FD'})")
         print(f"{name:<18} {fmt_ms(o['e2e'])} {fmt_ms(f['e2e'])} {x:6.2f}  {fmt_ms(os_):>10} {fmt_ms(fs):>9} "
               f"{fs / max(os_, 1e-9):6.1f}  {fmt_ms(o['parse']):>9}  {o['length']!s:>7} "
               f"{f['length']!s:>6}")  # fmt: skip
@@ -358,6 +358,9 @@ def main() -> int:
     a = ap.parse_args()
     fd_tasks = SMALL + ([] if a.quick else LARGER)
     if a.only_fd:
+        if fd_driver() is None:
+            print("Fast Downward is not installed: pip install up-fast-downward")
+            return 2
         return 0 if compare_fd(fd_tasks, a.repeat) else 1
     try:
         import pyperplan  # noqa: F401
