@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -37,9 +38,9 @@ BLOCKS = DATA / "blocks"
 TASK_NAME = re.compile(r"""["'](\w+)/(task\d\d)["']""")
 
 
-def rov(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+def rov(*args: str, timeout: float = 120, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "rov.cli", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=timeout)  # fmt: skip
+                          timeout=timeout, env={**os.environ, **(env or {})})  # fmt: skip
 
 
 def write(tmp_path: Path, name: str, text: str | bytes) -> Path:
@@ -321,12 +322,14 @@ def test_the_alarm_interrupts_code_that_does_not_check():
 
 def test_rov_plan_time_limit_interrupts_the_pddl_parser(tmp_path):
     """The pddl library parses a 350 KB problem in about 4 s and cannot check a deadline: rov plan's
-    alarm stops it, reported in the parsing phase."""
+    alarm stops it, reported in the parsing phase. The library's path itself (the fast reader off, no
+    cached reading): the fast reader reads this plain STRIPS file well within the limit."""
     objs = " ".join(f"o{i}" for i in range(35))
     init = " ".join(f"(q o{i % 35} o{i // 35 % 35} o{i // 1225 % 35} o{i % 7})" for i in range(20000))
     problem = f"(define (problem h) (:domain huge) (:objects {objs} - obj) (:init {init}) (:goal (q o1 o2 o3 o4)))"
     d, p = write(tmp_path, "d.pddl", HUGE_DOMAIN), write(tmp_path, "p.pddl", problem)
-    r = rov("plan", str(d), str(p), "--time-limit", "0.5", "--json", timeout=60)
+    r = rov("plan", str(d), str(p), "--time-limit", "0.5", "--json", timeout=60,
+            env={"ROV_PDDL_FAST": "0", "ROV_CACHE_DIR": str(tmp_path / "cache")})  # fmt: skip
     assert r.returncode == 1, r.stderr
     j = json.loads(r.stdout)
     assert (j["limit"], j["phase"]) == ("time", "parsing") and j["reason"].startswith("time limit 0.5 s reached while")
