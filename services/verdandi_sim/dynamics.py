@@ -496,47 +496,16 @@ def resolve_contacts(
     gn, ge = slope
     clearance = hull_radius * math.sqrt(1.0 + gn * gn + ge * ge)  # vertical gap that touches a tilted plane
     if index is not None:
-        return _resolve_indexed(s, seabed_depth, obstacles, hull_radius, clearance, index)
-    if d + clearance <= seabed_depth and not obstacles:
-        return s, []
-    contacts: list[Contact] = []
-    u, v, w, r = s.u, s.v, s.w, s.r
-    stopped = False
-    if d + clearance > seabed_depth:
-        d = seabed_depth - clearance
-        w = min(w, 0.0)
-        contacts.append(Contact("seabed", None, n, e, seabed_depth))
-    for oid, on, oe, od, diam in obstacles:
-        dn, de, dd = n - on, e - oe, d - od
-        reach = diam / 2.0 + hull_radius
-        if abs(dn) >= reach or abs(de) >= reach or abs(dd) >= reach:
-            continue
-        dist = math.sqrt(dn * dn + de * de + dd * dd)
-        if dist < reach:
-            k = reach / dist if dist > 1e-9 else 1.0
-            n, e, d = on + dn * k, oe + de * k, od + dd * k
-            stopped = True
-            contacts.append(Contact("obstacle", oid, n, e, d))
-    if not contacts:
-        return s, contacts
-    if stopped:
-        u = v = w = r = 0.0
-        return s._replace(north=n, east=e, depth=d, u=u, v=v, w=w, r=r, p=0.0, q=0.0), contacts
-    return s._replace(north=n, east=e, depth=d, w=w), contacts
 
+        def near(north: float, east: float) -> list[int]:
+            return index.near(north, east, hull_radius)
+    else:
+        every = list(range(len(obstacles)))
 
-def _resolve_indexed(
-    s: State,
-    seabed_depth: float,
-    obstacles: list[tuple[int, float, float, float, float]],
-    hull_radius: float,
-    clearance: float,
-    index: DiscIndex,
-) -> tuple[State, list[Contact]]:
-    """resolve_contacts over the indexed neighbours: the scan's tests, in its order, on a superset of the
-    obstacles it could touch (the index returns every obstacle within radius + hull of the position)."""
-    n, e, d = s.north, s.east, s.depth
-    cand = index.near(n, e, hull_radius)
+        def near(north: float, east: float) -> list[int]:
+            return every
+
+    cand = near(n, e)
     if d + clearance <= seabed_depth and not cand:
         return s, []
     contacts: list[Contact] = []
@@ -557,12 +526,12 @@ def _resolve_indexed(
             continue
         dist = math.sqrt(dn * dn + de * de + dd * dd)
         if dist < reach:
-            k_ = reach / dist if dist > 1e-9 else 1.0
-            n, e, d = on + dn * k_, oe + de * k_, od + dd * k_
+            scale = reach / dist if dist > 1e-9 else 1.0
+            n, e, d = on + dn * scale, oe + de * scale, od + dd * scale
             stopped = True
             contacts.append(Contact("obstacle", oid, n, e, d))
-            # the scan tests the obstacles after this one from the corrected position: so does this
-            cand, k = [j for j in index.near(n, e, hull_radius) if j > i], 0
+            # the obstacles after this one are tested from the corrected position (looked up again there)
+            cand, k = [j for j in near(n, e) if j > i], 0
     if not contacts:
         return s, contacts
     if stopped:
