@@ -274,7 +274,10 @@ class Watcher:
         for s in self.peers.services:
             self.node.subscribe(Event, self._on_event, key_expr=key(Event, v, s), with_source=True)
         if not self.clock_owner:
-            self.node.subscribe(Ack, self._on_any_ack, key_expr=key(Ack, v, "*"), with_source=True)
+            # every other lockstep peer's acks (and any other ack that is an input), one subscription each: our
+            # own acks never come back through the router, :meth:`own_ack` notes them as they are published
+            for s in sorted((set(LOCKSTEP_PEERS) | set(self.ack_inputs)) - {self.node.service}):
+                self.node.subscribe(Ack, self._on_any_ack, key_expr=key(Ack, v, s), with_source=True)
         threading.Thread(target=self._poll_loop, name=f"{self.node.service}-watch", daemon=True).start()
 
     def sim_time(self) -> tuple[float, int | None]:
@@ -376,6 +379,13 @@ class Watcher:
             return  # counted by the input's delivery where it is one; else not ours to count
         with self.lock:
             self.clock.ack(msg.service, msg.step, time.monotonic())
+
+    def own_ack(self, ack: Ack) -> None:
+        """Our own ack, as it is published: counted for the clock watch like the others' (issue 17: a service
+        no longer receives its own acks back, three samples a step less for the stack)."""
+        if self.node.service in self.clock.peers:
+            with self.lock:
+                self.clock.ack(ack.service, ack.step, time.monotonic())
 
     def on_clock(self, msg: Clock, topic: str, source: str | None) -> None:
         """A tick (peer side): judged, then into the inbox and the step loop's queue."""
@@ -597,6 +607,7 @@ def _run_peer(node: Node, svc: Service, inbox: Inbox, inputs: dict[str, Input], 
             node.log.exception("step %d failed", k)
         ack = Ack(service=svc.NAME, step=k, published=rec.out.published, decode_errors=node.total_decode_errors)
         pub_ack(ack)
+        watcher.own_ack(ack)
         done.append((list(rec.sent), ack))
 
     def replay() -> None:
