@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 #: A position (north, east, depth) in UTM metres and metres of depth.
 Vec3 = tuple[float, float, float]
@@ -129,3 +130,56 @@ class DiscIndex:
                         out += ids
         out.sort()
         return out
+
+
+def track_clearance(track: Sequence[Sequence[float]], spheres: Sequence[tuple[float, float, float, float, float]],
+                    segment: int = 256) -> float:  # fmt: skip
+    """Closest approach of a track of (t, north, east, depth) rows, sorted by time, to the surface of any
+    sphere (north, east, depth, radius, since), each counted from the rows at or after its ``since`` (an obstacle
+    that appears mid-run); ``inf`` when nothing counts. Exactly the brute force's figure (every row against
+    every sphere, in numpy): the track is cut into segments with bounding boxes, a sphere's distance to a box
+    bounds its distance to every row inside, and rows are only measured where that bound could still beat the
+    best so far, so 4,000 obstacles cost about what 4 do (issue 17). Non-finite input takes the brute force."""
+    import numpy as np  # here, not at the top: the planner's command line imports this module and not numpy
+
+    tr = np.asarray(track, dtype=float).reshape(-1, 4)
+    sp = np.asarray(spheres, dtype=float).reshape(-1, 5)
+    if not len(tr) or not len(sp):
+        return math.inf
+    if not (np.isfinite(tr).all() and np.isfinite(sp).all()):
+        return _track_clearance_scan(tr, sp)  # NaN: whatever the scan says, exactly
+    starts = list(range(0, len(tr), segment))
+    lo = np.minimum.reduceat(tr[:, 1:], starts, axis=0)
+    hi = np.maximum.reduceat(tr[:, 1:], starts, axis=0)
+    t_end = tr[[min(s + segment, len(tr)) - 1 for s in starts], 0]
+    c = sp[:, None, :3]
+    gap = np.maximum(np.maximum(lo[None, :, :] - c, c - hi[None, :, :]), 0.0)
+    bound = np.sqrt((gap**2).sum(axis=2)) - sp[:, 3:4]
+    bound[t_end[None, :] + 1e-9 < sp[:, 4:5]] = math.inf  # the sphere appears after the segment's last row
+    # rounding: a box bound may exceed a row's own figure by a few ulps; a bound that close still gets measured
+    slack = 1e-9 * (1.0 + float(np.abs(tr[:, 1:]).max()) + float(np.abs(sp[:, :4]).max()))
+    best = math.inf
+    flat = bound.ravel()
+    for idx in np.argsort(flat, kind="stable"):
+        if not flat[idx] - slack < best:
+            break
+        i, j = divmod(int(idx), len(starts))
+        rows = tr[starts[j] : starts[j] + segment]
+        rows = rows[rows[:, 0] + 1e-9 >= sp[i, 4]]
+        if len(rows):
+            d = np.sqrt(((rows[:, 1:] - sp[i, :3]) ** 2).sum(axis=1)) - sp[i, 3]
+            best = min(best, float(d.min()))
+    return best
+
+
+def _track_clearance_scan(tr: Any, sp: Any) -> float:
+    """The brute force :func:`track_clearance` equals: every sphere against all its rows."""
+    import numpy as np
+
+    best = math.inf
+    for n, e, d, r, since in sp:
+        rows = tr[tr[:, 0] + 1e-9 >= since]
+        if len(rows):
+            dist = np.sqrt(((rows[:, 1:] - (n, e, d)) ** 2).sum(axis=1)) - r
+            best = min(best, float(dist.min()))
+    return best

@@ -10,10 +10,9 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from common.alarms import RAISED_WALL
 from common.events import ObstacleAnnouncement
+from common.geometry import track_clearance
 from common.messages import (
     PUBLISHED_EVENT,
     Ack,
@@ -137,14 +136,9 @@ class MissionMonitor:
         it exists (new_obstacle events); computed at the end, so arrival order does not matter."""
         if not self.track:
             return None
-        tr = np.asarray(sorted(self.track))
-        best = math.inf
         obstacles = [(o, 0.0) for o in self.scenario.world.obstacles] + list(self.new_obstacles.values())
-        for o, since in obstacles:
-            rows = tr[tr[:, 0] + 1e-9 >= since]
-            if len(rows):
-                d = np.sqrt(((rows[:, 1:] - (o.north, o.east, o.depth)) ** 2).sum(axis=1)) - o.diameter / 2.0
-                best = min(best, float(d.min()))
+        spheres = [(o.north, o.east, o.depth, o.diameter / 2.0, since) for o, since in obstacles]
+        best = track_clearance(sorted(self.track), spheres)
         return best if math.isfinite(best) else None
 
     def note_process_fault(self, entry: dict[str, Any]) -> None:

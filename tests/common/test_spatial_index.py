@@ -8,7 +8,7 @@ import random
 
 import pytest
 
-from common.geometry import DiscIndex, Obstacle
+from common.geometry import DiscIndex, Obstacle, track_clearance
 from common.messages import GroundTruth
 from services.frigg_autonomy.pathplan import PathParams, plan_path
 from services.verdandi_sim.dynamics import State, resolve_contacts
@@ -132,3 +132,37 @@ def test_a_star_ignores_obstacles_that_cannot_reach_its_grid() -> None:
             reason = reason.replace(f"obstacle {i} ", f"obstacle #{2 * i} ")
         assert (b.ok, b.waypoints, b.expanded, b.length_m) == (a.ok, a.waypoints, a.expanded, a.length_m)
         assert b.reason == reason.replace("#", "")
+
+
+def _clearance_brute(track: list[tuple[float, float, float, float]], spheres: list[tuple[float, ...]]) -> float:
+    """The monitor's former figure: every sphere against every row from its ``since`` on, in numpy."""
+    import numpy as np
+
+    tr, best = np.asarray(sorted(track)), math.inf
+    for n, e, d, r, since in spheres:
+        rows = tr[tr[:, 0] + 1e-9 >= since]
+        if len(rows):
+            best = min(best, float((np.sqrt(((rows[:, 1:] - (n, e, d)) ** 2).sum(axis=1)) - r).min()))
+    return best
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_track_clearance_is_the_brute_force_figure_exactly(seed: int) -> None:
+    rng = random.Random(seed)
+    t, n, e, d, track = 0.0, 0.0, 0.0, 5.0, []
+    for _ in range(rng.choice([1, 7, 255, 256, 257, 3000])):  # segment edges included
+        t, n, e, d = t + 0.1, n + rng.uniform(-0.3, 0.5), e + rng.uniform(-0.4, 0.4), d + rng.uniform(-0.1, 0.1)
+        track.append((round(t, 9), n, e, d))
+    span = 60.0 if seed % 2 else 600.0
+    spheres = [(rng.uniform(-span, span), rng.uniform(-span, span), rng.uniform(0, 20), rng.choice([0.0, 0.5, 3.0]),
+                rng.choice([0.0, 0.0, rng.uniform(0, t + 5)])) for _ in range(rng.choice([1, 40, 4000]))]  # fmt: skip
+    spheres.append((n + 0.2, e, d, 1.0, t))  # one that appears at the last row and is inside the vehicle's path
+    assert track_clearance(sorted(track), spheres) == _clearance_brute(track, spheres)
+    assert track_clearance(sorted(track), [s for s in spheres if s[4] > t + 1]) == math.inf  # none counts yet
+
+
+def test_track_clearance_with_non_finite_input_is_the_scans_answer() -> None:
+    track = [(0.1, 0.0, 0.0, 5.0), (0.2, math.nan, 0.0, 5.0), (0.3, 2.0, 0.0, 5.0)]
+    spheres = [(3.0, 0.0, 5.0, 0.5, 0.0), (10.0, 0.0, 5.0, 0.5, 0.25)]
+    assert track_clearance(track, spheres) == _clearance_brute(track, spheres) == 7.5
+    assert track_clearance([], spheres) == math.inf and track_clearance(track, []) == math.inf
