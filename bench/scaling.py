@@ -13,6 +13,8 @@ and the sub-planner's time for 1, 5 and 20 operations.
     among K known obstacles scattered around it.
 (c) The sub-planner (LocalOps.plan_steps: the local-operation PDDL problem solved) for 1, 5 and 20
     operations. Target: the 20-operation plan under 100 ms.
+(d) The monitor's end-of-run min clearance (common.geometry.track_clearance) on each world, against the
+    every-obstacle-every-row scan it replaced (the baseline); both must give the same figure.
 
 Worlds are generated from ``--seed`` alone, so a run is repeatable. The curves are printed and plotted
 (``--png``).
@@ -197,6 +199,31 @@ def astar_times(seed: int, repeats: int) -> dict[int, tuple[float, float]]:
     return out
 
 
+def clearance_times(seed: int, length: float) -> dict[int, tuple[float, float]]:
+    """The monitor's end-of-run min clearance (common.geometry.track_clearance) against the scan it replaced,
+    on each world's obstacles and a track along the transit at 10 Hz; the two figures must be equal."""
+    import numpy as np
+
+    from common.geometry import _track_clearance_scan, track_clearance
+
+    n0, e0, d0 = START
+    rows = int(length / 0.3 * 10)
+    track = [(round(0.1 * i, 9), n0 + length * i / rows, e0 + 0.5 * math.sin(i / 50.0), d0) for i in range(rows)]
+    out: dict[int, tuple[float, float]] = {}
+    for n in SIZES:
+        w = world_document(n, length, seed)["world"]
+        spheres = [(o["north"], o["east"], o["depth"], o["diameter"] / 2.0, 0.0) for o in w["obstacles"]]
+        fast = _timed_ms(lambda sp=spheres: track_clearance(track, sp), 1)
+        scan = _timed_ms(lambda sp=spheres: _track_clearance_scan(np.asarray(track), np.asarray(sp)), 1)
+        same = track_clearance(track, spheres) == _track_clearance_scan(np.asarray(track), np.asarray(spheres))
+        out[n] = (fast, scan)
+        print(f"  {n:>5} obstacles, {rows} track rows: {fast:8.1f} ms (scan {scan:8.1f} ms), same figure: "
+              f"{'yes' if same else 'NO'}")  # fmt: skip
+        if not same:
+            raise SystemExit("the min clearance differs from the scan's")
+    return out
+
+
 def subplanner_times(repeats: int) -> dict[int, float]:
     """Median ms of LocalOps.plan_steps for N operations (alternating mapping and sampling)."""
     out: dict[int, float] = {}
@@ -275,6 +302,8 @@ def main() -> int:
     astar = astar_times(a.seed, 3 if a.quick else 7)
     print("(c) sub-planner for N operations:")
     sub = subplanner_times(3 if a.quick else 7)
+    print("(d) the monitor's end-of-run min clearance, CPU time:")
+    clear = clearance_times(a.seed, length)
 
     lo, hi = SIZES[0], SIZES[-1]
     ratio = inproc["index"][hi] / inproc["index"][lo]
@@ -285,6 +314,10 @@ def main() -> int:
     print(f"RTF({hi})/RTF({lo}) in process with the index: {ratio:.2f} (scan baseline: {ratio_scan:.2f}), "
           f"target >= {RTF_TARGET}: {'PASS' if ok_rtf else 'FAIL'}")  # fmt: skip
     print(f"gain of the index at {hi} obstacles: {inproc['index'][hi] / inproc['scan'][hi]:.1f}x")
+    print(
+        f"min clearance at {hi} / {lo} obstacles: {clear[hi][0]:.1f} / {clear[lo][0]:.1f} ms "
+        f"(scan: {clear[hi][1]:.1f} / {clear[lo][1]:.1f} ms)"
+    )
     if lock is not None and lock[lo] > 0:
         print(f"RTF({hi})/RTF({lo}) in lockstep through the router (index on): {lock[hi] / lock[lo]:.2f}")
     print(f"{OPERATIONS[-1]}-operation sub-plan: {sub[OPERATIONS[-1]]:.1f} ms, target < {PLAN_TARGET_MS:g} ms: "
