@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from common.geometry import DiscIndex
-from common.mathutil import wrap_angle
+from common.mathutil import TWO_PI
 from common.vehicle import VehicleParams
 
 GRAVITY = 9.81
@@ -88,6 +88,11 @@ class PlantParams:
             (self.max_rpm[i], self.k_forward[i], self.k_reverse[i], self.diameter[i], c[0][i], c[1][i], c[2][i])
             for i in range(self.n_thrusters)
         )
+
+    @cached_property
+    def kt_reversed(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The K_T shape polynomials forward and reverse, highest power first (Horner's order)."""
+        return tuple(reversed(self.kt_forward)), tuple(reversed(self.kt_reverse))
 
     @cached_property
     def config_sparse(self) -> tuple[tuple[int, int, float], ...]:
@@ -354,36 +359,46 @@ def _make_deriv(P: PlantParams, general: bool = False) -> Deriv:
 def step(state: State, rpm_cmd: tuple[float, ...], env: Environment, p: PlantParams, dt: float) -> State:
     """Advance one physics step: saturation and the exact first-order thruster lag, thrust from the
     mid-step shaft speed at the step's advance ratios, then RK4 of the rigid-body model with thrust
-    and environment held over the step. Pure: same inputs, same output."""
-    nthr = len(p.k_forward)
-    rpm0 = state.rpm or (0.0,) * nthr
+    and environment held over the step. Pure: same inputs, same output.
+
+    Written for speed (it runs ten times per control step), with every floating-point operation in the
+    order of the straightforward form (tests/services/verdandi/test_dynamics_fast.py keeps that form and
+    checks the two agree bit for bit): the state and the stage derivatives are unpacked into locals once
+    instead of indexed, and the result is built with ``tuple.__new__`` (a NamedTuple's ``__new__`` is a
+    Python call)."""
+    north, east, depth, psi, u0, v0, w0, r0, rpm0, f0, t0, p0, q0, _ = state
+    table = p.thruster_table
+    if not rpm0:
+        rpm0 = (0.0,) * len(table)
     a = p._cache.get(dt)
     if a is None:
         a = p._cache[dt] = math.exp(-dt / p.thruster_tc_s)  # type: ignore[assignment]
     failed = env.failed
-    phi, th, psi = state.phi, state.theta, state.psi
     cn, ce, cd = env.current_n, env.current_e, env.current_d
-    u, v, w = state.u, state.v, state.w
+    u, v, w = u0, v0, w0
     if cn or ce or cd:  # the current in the body frame, for the advance ratios
-        cph, sph, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+        cph, sph, cth, sth = math.cos(f0), math.sin(f0), math.cos(t0), math.sin(t0)
         cps, sps = math.cos(psi), math.sin(psi)
         u -= cps * cth * cn + sps * cth * ce - sth * cd
         v -= (cps * sth * sph - sps * cph) * cn + (cps * cph + sps * sth * sph) * ce + cth * sph * cd
         w -= (sps * sph + cps * cph * sth) * cn + (sps * sth * cph - cps * sph) * ce + cth * cph * cd
-    ktf, ktr = p.kt_forward, p.kt_reverse
+    ktf, ktr = p.kt_reversed
+    cubic = len(ktf) == len(ktr) == 4
     rpm1 = []
     f = []
-    for i, (lim, kf, kr, dia, ax, ay, az) in enumerate(p.thruster_table):
+    keep, thrust = rpm1.append, f.append
+    for i, (lim, kf, kr, dia, ax, ay, az) in enumerate(table):
         c = rpm_cmd[i]
         c = lim if c > lim else (-lim if c < -lim else c)
-        if failed and i in failed:
+        dead = failed and i in failed
+        if dead:
             c = 0.0
-        r0 = rpm0[i]
-        r1 = c + (r0 - c) * a
-        rpm1.append(r1)
-        n = (r0 + r1) / 120.0  # mid-step, rev/s
-        if n == 0.0 or (failed and i in failed):
-            f.append(0.0)
+        r_0 = rpm0[i]
+        r1 = c + (r_0 - c) * a
+        keep(r1)
+        n = (r_0 + r1) / 120.0  # mid-step, rev/s
+        if n == 0.0 or dead:
+            thrust(0.0)
             continue
         j = (ax * u + ay * v + az * w) / (n * dia)
         j = J_MAX if j > J_MAX else (-J_MAX if j < -J_MAX else j)
@@ -391,18 +406,22 @@ def step(state: State, rpm_cmd: tuple[float, ...], env: Environment, p: PlantPar
             k, poly = kf, ktf
         else:
             k, poly = kr, ktr
-        sh = 0.0
-        for coef in reversed(poly):
-            sh = sh * j + coef
+        if cubic:  # Horner's loop unrolled: the same operations
+            k3, k2, k1, k0 = poly
+            sh = (((0.0 * j + k3) * j + k2) * j + k1) * j + k0
+        else:
+            sh = 0.0
+            for coef in poly:
+                sh = sh * j + coef
         sh = SHAPE_MIN if sh < SHAPE_MIN else (SHAPE_MAX if sh > SHAPE_MAX else sh)
-        f.append(k * sh * n * n if n > 0.0 else -k * sh * n * n)
+        thrust(k * sh * n * n if n > 0.0 else -k * sh * n * n)
     tau = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     for row, i, coef in p.config_sparse:
         tau[row] += coef * f[i]
     # external force (NED) into the body frame, added to the thrust
     fn_, fe_, fd_ = env.force_n, env.force_e, env.force_d
     if fn_ or fe_ or fd_:
-        cph, sph, cth, sth, cps, sps = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th), math.cos(psi), \
+        cph, sph, cth, sth, cps, sps = math.cos(f0), math.sin(f0), math.cos(t0), math.sin(t0), math.cos(psi), \
             math.sin(psi)  # fmt: skip
         tau[0] += cps * cth * fn_ + sps * cth * fe_ - sth * fd_
         tau[1] += (cps * sth * sph - sps * cph) * fn_ + (cps * cph + sps * sth * sph) * fe_ + cth * sph * fd_
@@ -410,40 +429,50 @@ def step(state: State, rpm_cmd: tuple[float, ...], env: Environment, p: PlantPar
     tx, ty, tz, tk, tm, tn = tau
 
     fx = p.deriv
-    s = state
-    f0, t0, s0, u0, v0, w0, p0, q0, r0 = s.phi, s.theta, s.psi, s.u, s.v, s.w, s.p, s.q, s.r
     h = 0.5 * dt
-    k1 = fx(f0, t0, s0, u0, v0, w0, p0, q0, r0, tx, ty, tz, tk, tm, tn, cn, ce, cd)
-    k2 = fx(
-        f0 + h * k1[3], t0 + h * k1[4], s0 + h * k1[5], u0 + h * k1[6], v0 + h * k1[7], w0 + h * k1[8],
-        p0 + h * k1[9], q0 + h * k1[10], r0 + h * k1[11], tx, ty, tz, tk, tm, tn, cn, ce, cd,
+    n1, e1, d1, a1, b1, c1, u1, v1, w1, p1, q1, r1 = fx(f0, t0, psi, u0, v0, w0, p0, q0, r0, tx, ty, tz, tk, tm, tn,
+                                                        cn, ce, cd)  # fmt: skip
+    n2, e2, d2, a2, b2, c2, u2, v2, w2, p2, q2, r2 = fx(
+        f0 + h * a1, t0 + h * b1, psi + h * c1, u0 + h * u1, v0 + h * v1, w0 + h * w1,
+        p0 + h * p1, q0 + h * q1, r0 + h * r1, tx, ty, tz, tk, tm, tn, cn, ce, cd,
     )  # fmt: skip
-    k3 = fx(
-        f0 + h * k2[3], t0 + h * k2[4], s0 + h * k2[5], u0 + h * k2[6], v0 + h * k2[7], w0 + h * k2[8],
-        p0 + h * k2[9], q0 + h * k2[10], r0 + h * k2[11], tx, ty, tz, tk, tm, tn, cn, ce, cd,
+    n3, e3, d3, a3, b3, c3, u3, v3, w3, p3, q3, r3 = fx(
+        f0 + h * a2, t0 + h * b2, psi + h * c2, u0 + h * u2, v0 + h * v2, w0 + h * w2,
+        p0 + h * p2, q0 + h * q2, r0 + h * r2, tx, ty, tz, tk, tm, tn, cn, ce, cd,
     )  # fmt: skip
-    k4 = fx(
-        f0 + dt * k3[3], t0 + dt * k3[4], s0 + dt * k3[5], u0 + dt * k3[6], v0 + dt * k3[7], w0 + dt * k3[8],
-        p0 + dt * k3[9], q0 + dt * k3[10], r0 + dt * k3[11], tx, ty, tz, tk, tm, tn, cn, ce, cd,
+    n4, e4, d4, a4, b4, c4, u4, v4, w4, p4, q4, r4 = fx(
+        f0 + dt * a3, t0 + dt * b3, psi + dt * c3, u0 + dt * u3, v0 + dt * v3, w0 + dt * w3,
+        p0 + dt * p3, q0 + dt * q3, r0 + dt * r3, tx, ty, tz, tk, tm, tn, cn, ce, cd,
     )  # fmt: skip
     d6 = dt / 6.0
-    n = s.north + d6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
-    e = s.east + d6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
-    d = s.depth + d6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
-    ph = f0 + d6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3])
-    th2 = t0 + d6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4])
-    ps = s0 + d6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5])
-    u2 = u0 + d6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6])
-    v2 = v0 + d6 * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7])
-    w2 = w0 + d6 * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8])
-    p2 = p0 + d6 * (k1[9] + 2.0 * (k2[9] + k3[9]) + k4[9])
-    q2 = q0 + d6 * (k1[10] + 2.0 * (k2[10] + k3[10]) + k4[10])
-    r2 = r0 + d6 * (k1[11] + 2.0 * (k2[11] + k3[11]) + k4[11])
+    d = depth + d6 * (d1 + 2.0 * (d2 + d3) + d4)
+    w_ = w0 + d6 * (w1 + 2.0 * (w2 + w3) + w4)
     if d < 0.0:  # the sea surface: a buoyant vehicle floats there
         d = 0.0
-        if w2 < 0.0:
-            w2 = 0.0
-    return State(n, e, d, wrap_angle(ps), u2, v2, w2, r2, tuple(rpm1), ph, th2, p2, q2, tuple(f))
+        if w_ < 0.0:
+            w_ = 0.0
+    ps = psi + d6 * (c1 + 2.0 * (c2 + c3) + c4)
+    return _new_state(State, (
+        north + d6 * (n1 + 2.0 * (n2 + n3) + n4),
+        east + d6 * (e1 + 2.0 * (e2 + e3) + e4),
+        d,
+        (ps + _PI) % _TWO_PI - _PI,  # wrap_angle, inlined
+        u0 + d6 * (u1 + 2.0 * (u2 + u3) + u4),
+        v0 + d6 * (v1 + 2.0 * (v2 + v3) + v4),
+        w_,
+        r0 + d6 * (r1 + 2.0 * (r2 + r3) + r4),
+        tuple(rpm1),
+        f0 + d6 * (a1 + 2.0 * (a2 + a3) + a4),
+        t0 + d6 * (b1 + 2.0 * (b2 + b3) + b4),
+        p0 + d6 * (p1 + 2.0 * (p2 + p3) + p4),
+        q0 + d6 * (q1 + 2.0 * (q2 + q3) + q4),
+        tuple(f),
+    ))  # fmt: skip
+
+
+_new_state = tuple.__new__
+_PI = math.pi
+_TWO_PI = TWO_PI
 
 
 def thruster_power(rpm: tuple[float, ...], p: PlantParams) -> float:
