@@ -1,15 +1,18 @@
 """The tuned fast paths of Verdandi's physics against their straightforward forms, bit for bit: random and
-edge inputs (zero and saturated rpm, failed thrusters, current, tether force, NaN and inf, the surface)."""
+edge inputs (zero and saturated rpm, failed thrusters, current, tether force, NaN and inf, the surface),
+and the contact test skipped clear of obstacles against the full scan."""
 
 from __future__ import annotations
 
 import math
 import random
 import struct
+from collections import Counter
 
 import pytest
 
 from common.mathutil import wrap_angle
+from common.scenario import Scenario, load_scenario
 from common.vehicle import load_vehicle
 from services.verdandi_sim.dynamics import (
     J_MAX,
@@ -21,6 +24,8 @@ from services.verdandi_sim.dynamics import (
     plant_params,
     step,
 )
+from services.verdandi_sim.sim import Simulator
+from tests.conftest import TRANSIT_DEMO
 
 VEHICLES = [plant_params(load_vehicle(name)) for name in ("minerva", "bluerov2_heavy")]
 
@@ -192,3 +197,45 @@ def test_step_equals_the_reference_on_extreme_values(bad: float) -> None:
         for env in (Environment(), Environment(bad, 0.0, 0.0), Environment(force_d=bad, failed=frozenset({0}))):
             for cmd in ((bad,) * n, (0.0,) * n, (1500.0, -1500.0) * (n // 2) + (1.0,) * (n % 2)):
                 assert outcome(step, s, cmd, env, p, 0.01) == outcome(reference_step, s, cmd, env, p, 0.01)
+
+
+def crowded(seed: int, slope: tuple[float, float]) -> Scenario:
+    """transit_demo with obstacles round the start and the seabed close under it."""
+    rng = random.Random(seed)
+    d = load_scenario(TRANSIT_DEMO).model_dump(mode="json")
+    st = d["vehicle"]["start"]
+    obs = []
+    for i in range(12):  # a ring 2.5 to 6 m round the start: clear of the start, in reach of the random motion
+        a, r = rng.uniform(0.0, 2.0 * math.pi), rng.uniform(2.5, 6.0)
+        obs.append({"id": i, "north": st["north"] + r * math.cos(a), "east": st["east"] + r * math.sin(a),
+                    "depth": st["depth"] + rng.uniform(-1.0, 1.0), "diameter": rng.uniform(0.2, 2.5)})  # fmt: skip
+    d["world"].update(obstacles=obs, seabed_depth=st["depth"] + 1.5, seabed_slope={"north": slope[0], "east": slope[1]})
+    return Scenario.model_validate(d)
+
+
+def test_skipping_the_contact_test_far_from_obstacles_changes_nothing() -> None:
+    """Simulator.advance skips resolve_contacts in a box clear of obstacles: the same states and contacts as
+    the full scan with no skipping (``spatial_index=False``), while random thrust pushes it into obstacles
+    and the seabed (flat and sloping), and a new obstacle replaces the index."""
+    hits: Counter[str] = Counter()
+    boxed = 0
+    for seed, slope in [(1, (0.0, 0.0)), (2, (0.05, -0.03)), (3, (0.0, 0.2))]:
+        sc = crowded(seed, slope)
+        v = load_vehicle(sc.vehicle.model)
+        fast, full = Simulator(sc, v), Simulator(sc, v, spatial_index=False)
+        rng = random.Random(seed)
+        n = fast.params.n_thrusters
+        for k in range(400):
+            if k == 200:
+                extra = (99, fast.state.north + 1.0, fast.state.east, fast.state.depth, 1.0)
+                fast.obstacles = [*fast.obstacles, extra]
+                full.obstacles = [*full.obstacles, extra]
+            if k % 25 == 0:  # held for a while, so it gets somewhere
+                cmd = tuple(rng.uniform(-1500.0, 1500.0) for _ in range(n))
+            a, b = fast.advance(cmd), full.advance(cmd)
+            assert a == b
+            assert bits(tuple(fast.state)) == bits(tuple(full.state))
+            assert fast.contacts_active == full.contacts_active
+            hits.update(c.what for c in a)
+            boxed += fast._clear is not None
+    assert hits["obstacle"] > 0 and hits["seabed"] > 0 and boxed > 0  # every path was taken
