@@ -95,6 +95,11 @@ class PlantParams:
         return tuple(reversed(self.kt_forward)), tuple(reversed(self.kt_reverse))
 
     @cached_property
+    def thrusters_fn(self) -> ThrustFn | None:
+        """:func:`_make_thrusters` for this vehicle (None: its constants are not all finite)."""
+        return _make_thrusters(self)
+
+    @cached_property
     def config_sparse(self) -> tuple[tuple[int, int, float], ...]:
         """The configuration matrix's non-zero entries (row, thruster, coefficient)."""
         return tuple((r, i, x) for r, row in enumerate(self.config) for i, x in enumerate(row) if x != 0.0)
@@ -356,6 +361,65 @@ def _make_deriv(P: PlantParams, general: bool = False) -> Deriv:
     return f_on_z
 
 
+#: (rpm command, rpm at the start, lag factor, u, v, w relative to the water, failed) -> (rpm at the end,
+#: thrust per thruster, tau in six DOF)
+ThrustFn = Callable[..., tuple[tuple[float, ...], tuple[float, ...], float, float, float, float, float, float]]
+
+
+def _make_thrusters(P: PlantParams) -> ThrustFn | None:
+    """The thruster part of :func:`step` (saturation, lag, thrust at the advance ratio, tau = T f) for one
+    vehicle, unrolled over its thrusters with its constants written in: the loop over the thruster table
+    and the sparse configuration, without the loop. The operations and their order are the loop's
+    (tests/services/verdandi/test_dynamics_fast.py checks it bit for bit). None if a constant is not
+    finite (its repr would not be a literal): step then runs the loop."""
+    ktf, ktr = P.kt_reversed
+    consts = [*P.max_rpm, *P.k_forward, *P.k_reverse, *P.diameter, *ktf, *ktr, *(x for r in P.config for x in r)]
+    if not all(math.isfinite(x) for x in consts):
+        return None
+
+    def horner(poly: tuple[float, ...]) -> str:
+        expr = "0.0"
+        for c in poly:
+            expr = f"({expr}) * j + {c!r}"
+        return expr
+
+    src = ["def thrusters(rpm_cmd, rpm0, a, u, v, w, failed):"]
+    add = src.append
+    for i, (lim, kf, kr, dia, ax, ay, az) in enumerate(P.thruster_table):
+        add(f"    c = rpm_cmd[{i}]")
+        add(f"    c = {lim!r} if c > {lim!r} else ({-lim!r} if c < {-lim!r} else c)")
+        add(f"    dead = failed and {i} in failed")
+        add("    if dead:")
+        add("        c = 0.0")
+        add(f"    r = rpm0[{i}]")
+        add(f"    r{i} = c + (r - c) * a")
+        add(f"    n = (r + r{i}) / 120.0")
+        add("    if n == 0.0 or dead:")
+        add(f"        f{i} = 0.0")
+        add("    else:")
+        add(f"        j = ({ax!r} * u + {ay!r} * v + {az!r} * w) / (n * {dia!r})")
+        add("        j = J_MAX if j > J_MAX else (-J_MAX if j < -J_MAX else j)")
+        add("        if n > 0.0:")
+        add(f"            sh = {horner(ktf)}")
+        add("            sh = SHAPE_MIN if sh < SHAPE_MIN else (SHAPE_MAX if sh > SHAPE_MAX else sh)")
+        add(f"            f{i} = {kf!r} * sh * n * n")
+        add("        else:")
+        add(f"            sh = {horner(ktr)}")
+        add("            sh = SHAPE_MIN if sh < SHAPE_MIN else (SHAPE_MAX if sh > SHAPE_MAX else sh)")
+        add(f"            f{i} = {-kr!r} * sh * n * n")
+    for row in range(6):
+        add(f"    t{row} = 0.0")
+    for row, i, coef in P.config_sparse:
+        add(f"    t{row} = t{row} + {coef!r} * f{i}")
+    nthr = P.n_thrusters
+    rpm1 = "".join(f"r{i}, " for i in range(nthr))
+    f = "".join(f"f{i}, " for i in range(nthr))
+    add(f"    return ({rpm1}), ({f}), t0, t1, t2, t3, t4, t5")
+    namespace = {"J_MAX": J_MAX, "SHAPE_MIN": SHAPE_MIN, "SHAPE_MAX": SHAPE_MAX}
+    exec(compile("\n".join(src), f"<thrusters of {nthr}>", "exec"), namespace)  # our own source, constants by repr
+    return namespace["thrusters"]  # type: ignore[return-value]
+
+
 def step(state: State, rpm_cmd: tuple[float, ...], env: Environment, p: PlantParams, dt: float) -> State:
     """Advance one physics step: saturation and the exact first-order thruster lag, thrust from the
     mid-step shaft speed at the step's advance ratios, then RK4 of the rigid-body model with thrust
@@ -382,51 +446,56 @@ def step(state: State, rpm_cmd: tuple[float, ...], env: Environment, p: PlantPar
         u -= cps * cth * cn + sps * cth * ce - sth * cd
         v -= (cps * sth * sph - sps * cph) * cn + (cps * cph + sps * sth * sph) * ce + cth * sph * cd
         w -= (sps * sph + cps * cph * sth) * cn + (sps * sth * cph - cps * sph) * ce + cth * cph * cd
-    ktf, ktr = p.kt_reversed
-    cubic = len(ktf) == len(ktr) == 4
-    rpm1 = []
-    f = []
-    keep, thrust = rpm1.append, f.append
-    for i, (lim, kf, kr, dia, ax, ay, az) in enumerate(table):
-        c = rpm_cmd[i]
-        c = lim if c > lim else (-lim if c < -lim else c)
-        dead = failed and i in failed
-        if dead:
-            c = 0.0
-        r_0 = rpm0[i]
-        r1 = c + (r_0 - c) * a
-        keep(r1)
-        n = (r_0 + r1) / 120.0  # mid-step, rev/s
-        if n == 0.0 or dead:
-            thrust(0.0)
-            continue
-        j = (ax * u + ay * v + az * w) / (n * dia)
-        j = J_MAX if j > J_MAX else (-J_MAX if j < -J_MAX else j)
-        if n > 0.0:
-            k, poly = kf, ktf
-        else:
-            k, poly = kr, ktr
-        if cubic:  # Horner's loop unrolled: the same operations
-            k3, k2, k1, k0 = poly
-            sh = (((0.0 * j + k3) * j + k2) * j + k1) * j + k0
-        else:
-            sh = 0.0
-            for coef in poly:
-                sh = sh * j + coef
-        sh = SHAPE_MIN if sh < SHAPE_MIN else (SHAPE_MAX if sh > SHAPE_MAX else sh)
-        thrust(k * sh * n * n if n > 0.0 else -k * sh * n * n)
-    tau = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    for row, i, coef in p.config_sparse:
-        tau[row] += coef * f[i]
+    fast = p.thrusters_fn
+    if fast is not None:
+        rpm1, f, tx, ty, tz, tk, tm, tn = fast(rpm_cmd, rpm0, a, u, v, w, failed)
+    else:
+        ktf, ktr = p.kt_reversed
+        cubic = len(ktf) == len(ktr) == 4
+        rpm1_: list[float] = []
+        f_: list[float] = []
+        keep, thrust = rpm1_.append, f_.append
+        for i, (lim, kf, kr, dia, ax, ay, az) in enumerate(table):
+            c = rpm_cmd[i]
+            c = lim if c > lim else (-lim if c < -lim else c)
+            dead = failed and i in failed
+            if dead:
+                c = 0.0
+            r_0 = rpm0[i]
+            r1 = c + (r_0 - c) * a
+            keep(r1)
+            n = (r_0 + r1) / 120.0  # mid-step, rev/s
+            if n == 0.0 or dead:
+                thrust(0.0)
+                continue
+            j = (ax * u + ay * v + az * w) / (n * dia)
+            j = J_MAX if j > J_MAX else (-J_MAX if j < -J_MAX else j)
+            if n > 0.0:
+                k, poly = kf, ktf
+            else:
+                k, poly = kr, ktr
+            if cubic:  # Horner's loop unrolled: the same operations
+                k3, k2, k1, k0 = poly
+                sh = (((0.0 * j + k3) * j + k2) * j + k1) * j + k0
+            else:
+                sh = 0.0
+                for coef in poly:
+                    sh = sh * j + coef
+            sh = SHAPE_MIN if sh < SHAPE_MIN else (SHAPE_MAX if sh > SHAPE_MAX else sh)
+            thrust(k * sh * n * n if n > 0.0 else -k * sh * n * n)
+        tau = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        for row, i, coef in p.config_sparse:
+            tau[row] += coef * f_[i]
+        tx, ty, tz, tk, tm, tn = tau
+        rpm1, f = tuple(rpm1_), tuple(f_)
     # external force (NED) into the body frame, added to the thrust
     fn_, fe_, fd_ = env.force_n, env.force_e, env.force_d
     if fn_ or fe_ or fd_:
         cph, sph, cth, sth, cps, sps = math.cos(f0), math.sin(f0), math.cos(t0), math.sin(t0), math.cos(psi), \
             math.sin(psi)  # fmt: skip
-        tau[0] += cps * cth * fn_ + sps * cth * fe_ - sth * fd_
-        tau[1] += (cps * sth * sph - sps * cph) * fn_ + (cps * cph + sps * sth * sph) * fe_ + cth * sph * fd_
-        tau[2] += (sps * sph + cps * cph * sth) * fn_ + (sps * sth * cph - cps * sph) * fe_ + cth * cph * fd_
-    tx, ty, tz, tk, tm, tn = tau
+        tx += cps * cth * fn_ + sps * cth * fe_ - sth * fd_
+        ty += (cps * sth * sph - sps * cph) * fn_ + (cps * cph + sps * sth * sph) * fe_ + cth * sph * fd_
+        tz += (sps * sph + cps * cph * sth) * fn_ + (sps * sth * cph - cps * sph) * fe_ + cth * cph * fd_
 
     fx = p.deriv
     h = 0.5 * dt
@@ -461,12 +530,12 @@ def step(state: State, rpm_cmd: tuple[float, ...], env: Environment, p: PlantPar
         v0 + d6 * (v1 + 2.0 * (v2 + v3) + v4),
         w_,
         r0 + d6 * (r1 + 2.0 * (r2 + r3) + r4),
-        tuple(rpm1),
+        rpm1,
         f0 + d6 * (a1 + 2.0 * (a2 + a3) + a4),
         t0 + d6 * (b1 + 2.0 * (b2 + b3) + b4),
         p0 + d6 * (p1 + 2.0 * (p2 + p3) + p4),
         q0 + d6 * (q1 + 2.0 * (q2 + q3) + q4),
-        tuple(f),
+        f,
     ))  # fmt: skip
 
 

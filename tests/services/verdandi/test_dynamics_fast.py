@@ -4,6 +4,7 @@ and the contact test skipped clear of obstacles against the full scan."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import struct
@@ -28,6 +29,9 @@ from services.verdandi_sim.sim import Simulator
 from tests.conftest import TRANSIT_DEMO
 
 VEHICLES = [plant_params(load_vehicle(name)) for name in ("minerva", "bluerov2_heavy")]
+#: with no rpm limit (a constant that is not finite): step runs its loop, not the unrolled thruster function
+UNBOUNDED = dataclasses.replace(VEHICLES[0], max_rpm=(math.inf,) * VEHICLES[0].n_thrusters, _cache={})
+assert UNBOUNDED.thrusters_fn is None and VEHICLES[0].thrusters_fn is not None
 
 
 def bits(x: object) -> object:
@@ -163,15 +167,15 @@ def random_case(rng: random.Random, p: PlantParams) -> tuple[State, tuple[float,
     return s, cmd, env, rng.choice((0.01, 0.005, 0.02, 0.1))
 
 
-@pytest.mark.parametrize("p", VEHICLES, ids=("minerva", "bluerov2_heavy"))
+@pytest.mark.parametrize("p", [*VEHICLES, UNBOUNDED], ids=("minerva", "bluerov2_heavy", "unbounded"))
 def test_step_equals_the_reference_bit_for_bit_on_random_inputs(p: PlantParams) -> None:
     rng = random.Random(17)
     for _ in range(3000):
         s, cmd, env, dt = random_case(rng, p)
-        assert bits(step(s, cmd, env, p, dt)) == bits(reference_step(s, cmd, env, p, dt))
+        assert outcome(step, s, cmd, env, p, dt) == outcome(reference_step, s, cmd, env, p, dt)
 
 
-@pytest.mark.parametrize("p", VEHICLES, ids=("minerva", "bluerov2_heavy"))
+@pytest.mark.parametrize("p", [*VEHICLES, UNBOUNDED], ids=("minerva", "bluerov2_heavy", "unbounded"))
 def test_step_equals_the_reference_along_a_trajectory(p: PlantParams) -> None:
     """Chained steps (the state each produces is the next one's input), through the surface and back."""
     rng = random.Random(4)
