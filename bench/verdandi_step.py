@@ -263,9 +263,14 @@ def main() -> int:
             verdict = "identical" if same else "DIFFERENT: " + first_difference(ref, new)
             print(f"{name:32s} {n:5d} steps  baseline {b_us:7.1f} us/step  now {n_us:7.1f} us/step  "
                   f"x{b_us / n_us:4.2f}  outputs {verdict}")  # fmt: skip
-            if a.parts:
+            if a.parts:  # the best of ``repeat`` runs per part, interleaved like the totals
+                best: dict[str, dict[str, float]] = {base: {}, PACKAGE: {}}
+                for _ in range(a.repeat):
+                    for pkg in (base, PACKAGE):
+                        for k, v in run_parts(pkg, sc, inputs).items():
+                            best[pkg][k] = min(best[pkg].get(k, math.inf), v)
                 for pkg, label in ((base, "baseline"), (PACKAGE, "now")):
-                    parts = run_parts(pkg, sc, inputs)
+                    parts = best[pkg]
                     print(f"    {label:9s}" + "  ".join(f"{k} {v / n * 1e6:.1f}" for k, v in sorted(parts.items())))
     return 0 if ok else 1
 

@@ -179,6 +179,8 @@ class Verdandi(ClockOwner):
                 self.brake.reset()
         elif verdict.tripped:
             self.rpm = self._failsafe_rpm(t)
+        if not verdict.tripped and not self.alarms.active:
+            return  # no alarm raised, none to clear: the latch's answer would be no change (skip the message)
         action = "thrusters at zero rpm" if self.brake is None else "braking to rest, then zero rpm"
         code = alarm_key(Fault.ESC_WATCHDOG) if verdict.tripped else ""
         message = f"no fresh thruster command for {self.esc.timeout_s:g} s: {action}"
