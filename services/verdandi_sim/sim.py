@@ -45,12 +45,54 @@ from services.verdandi_sim.world import Battery, Current, Tether
 
 #: A vehicle this slow within the dock's radius sits on it and charges.
 DOCKED_SPEED_MPS = 0.1
-#: The contact test is skipped in a box round a point with no obstacle within the hull radius plus this (m).
-CLEAR_MARGIN_M = 1.0
+#: The contact test reads its candidates from a box round the vehicle, found with this much to spare (m).
+BOX_MARGIN_M = 1.0
 #: ... for points within this of the origin (m): there a coordinate's rounding is far below the margin.
 COORD_LIMIT_M = 1e9
-#: (north, east, half-width, the index it was found in)
-ClearBox = tuple[float, float, float, DiscIndex]
+
+
+@dataclass(frozen=True)
+class NearBox:
+    """The obstacles the contact test can meet anywhere within ``half`` of (north, east) in north and east,
+    so that while the vehicle stays in the box the test reads them here instead of asking the index each
+    physics step (and is skipped when there are none). Found at the centre with the hull radius plus
+    ``BOX_MARGIN_M``: an obstacle within reach of a point of the box is within reach plus half the margin
+    of the centre, and the other half is left for the rounding of the exact test's differences, which the
+    coordinate bound keeps far below it. Like DiscIndex.near it answers with ascending indices of a
+    superset of the obstacles the exact test keeps, so resolve_contacts answers as with the index; a
+    query outside the box (after a push) goes to the index."""
+
+    index: DiscIndex
+    north: float
+    east: float
+    half: float
+    radius: float
+    candidates: list[int]
+
+    @classmethod
+    def around(
+        cls, index: DiscIndex, obstacles: list[tuple[int, float, float, float, float]], north: float, east: float,
+        radius: float,
+    ) -> NearBox:  # fmt: skip
+        """The box round (north, east); ``obstacles`` is the list ``index`` was built from."""
+        if index.size == 0:
+            return cls(index, north, east, math.inf, radius, [])
+        keep = []
+        for i in index.near(north, east, radius + BOX_MARGIN_M):  # a superset, by cells: test each
+            _, on, oe, _, diameter = obstacles[i]
+            reach = diameter / 2.0 + radius + BOX_MARGIN_M
+            if not (abs(north - on) >= reach or abs(east - oe) >= reach):
+                keep.append(i)
+        return cls(index, north, east, BOX_MARGIN_M / 2.0, radius, keep)
+
+    def holds(self, north: float, east: float) -> bool:
+        return abs(north - self.north) < self.half and abs(east - self.east) < self.half
+
+    def near(self, north: float, east: float, reach: float) -> list[int]:
+        """DiscIndex.near, from the box when it holds the point (the list is shared: read it, do not change it)."""
+        if reach == self.radius and self.holds(north, east):
+            return self.candidates
+        return self.index.near(north, east, reach)
 
 
 @dataclass
@@ -92,7 +134,7 @@ class Simulator:
         self.state = State(st.north, st.east, st.depth, math.radians(st.heading), rpm=(0.0,) * self.params.n_thrusters)
         self.obstacles = [(o.id, o.north, o.east, o.depth, o.diameter) for o in sc.world.obstacles]
         self._indexed: tuple[list[tuple[int, float, float, float, float]], DiscIndex] | None = None
-        self._clear: ClearBox | None = None
+        self._box: NearBox | None = None
         self.slope = (sc.world.seabed_slope.north, sc.world.seabed_slope.east)
         self.dt = sc.sim.step_s
         self.substeps = round(sc.sim.step_s * sc.sim.physics_hz)
@@ -125,30 +167,18 @@ class Simulator:
             self._indexed = (self.obstacles, DiscIndex([(o[1], o[2], o[4] / 2.0) for o in self.obstacles]))
         return self._indexed[1]  # type: ignore[index]
 
-    def _clear_box(self, index: DiscIndex | None, north: float, east: float, radius: float) -> ClearBox | None:
-        """A box round (north, east) in which no obstacle can be within reach of the hull, so the contact
-        test can be skipped there (when above the seabed too): no obstacle's box test within ``radius +
-        CLEAR_MARGIN_M`` holds at its centre (those the index leaves out cannot), and its half-width is half
-        that margin, which leaves far more than any rounding of the exact test's differences (coordinates
-        are bounded to keep it so). None: no box
-        (no index, obstacles near, a non-finite or absurd position). Kept across steps while it holds."""
-        box = self._clear
-        if box is not None and box[3] is index and abs(north - box[0]) < box[2] and abs(east - box[1]) < box[2]:
+    def _near_box(self, index: DiscIndex | None, north: float, east: float, radius: float) -> NearBox | None:
+        """The box round the vehicle the contact test reads its candidates from (kept across steps while the
+        vehicle stays in it and the index is the same); None without an index or at a non-finite or
+        absurd position."""
+        box = self._box
+        if box is not None and box.index is index and box.holds(north, east):
             return box
-        self._clear = None
+        self._box = None
         if index is None or not (abs(north) < COORD_LIMIT_M and abs(east) < COORD_LIMIT_M):
             return None
-        if index.size == 0:
-            self._clear = (north, east, math.inf, index)
-            return self._clear
-        obstacles = self.obstacles  # the list the index was built from (obstacle_index)
-        for i in index.near(north, east, radius + CLEAR_MARGIN_M):  # a superset, by cells: test each
-            _, on, oe, _, diameter = obstacles[i]
-            reach = diameter / 2.0 + radius + CLEAR_MARGIN_M
-            if not (abs(north - on) >= reach or abs(east - oe) >= reach):
-                return None
-        self._clear = (north, east, CLEAR_MARGIN_M / 2.0, index)
-        return self._clear
+        self._box = NearBox.around(index, self.obstacles, north, east, radius)
+        return self._box
 
     def seabed_here(self, s: State | None = None) -> float:
         s = s or self.state
@@ -328,17 +358,19 @@ class Simulator:
         scenario, obstacles, radius, slope = self.scenario, self.obstacles, self.params.hull_radius_m, self.slope
         flat = slope == (0.0, 0.0)
         index = self.obstacle_index()
-        clear = self._clear_box(index, s.north, s.east, radius)
+        box = self._near_box(index, s.north, s.east, radius)
         gn, ge = slope
         clearance = radius * math.sqrt(1.0 + gn * gn + ge * ge)  # as resolve_contacts computes it
         params, active = self.params, self.contacts_active
         for _ in range(self.substeps):
             s = step(s, rpm_cmd, env, params, h)
             seabed = env.seabed_depth if flat else scenario.seabed_at(s.north, s.east)
-            if clear is not None and abs(s.north - clear[0]) < clear[2] and abs(s.east - clear[1]) < clear[2] \
-                    and s.depth + clearance <= seabed:  # fmt: skip
-                continue  # resolve_contacts would return (s, []): no obstacle within reach, above the seabed
-            s, contacts = resolve_contacts(s, seabed, obstacles, radius, slope, index)
+            if box is not None and box.holds(s.north, s.east):
+                if not box.candidates and s.depth + clearance <= seabed:
+                    continue  # resolve_contacts would return (s, []): no obstacle within reach, above the seabed
+                s, contacts = resolve_contacts(s, seabed, obstacles, radius, slope, box)  # type: ignore[arg-type]
+            else:
+                s, contacts = resolve_contacts(s, seabed, obstacles, radius, slope, index)
             for c in contacts:
                 tag = (c.what, c.obstacle_id)
                 if tag not in active and tag not in touching:

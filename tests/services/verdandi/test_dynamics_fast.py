@@ -217,12 +217,13 @@ def crowded(seed: int, slope: tuple[float, float]) -> Scenario:
     return Scenario.model_validate(d)
 
 
-def test_skipping_the_contact_test_far_from_obstacles_changes_nothing() -> None:
-    """Simulator.advance skips resolve_contacts in a box clear of obstacles: the same states and contacts as
-    the full scan with no skipping (``spatial_index=False``), while random thrust pushes it into obstacles
-    and the seabed (flat and sloping), and a new obstacle replaces the index."""
+def test_the_contact_tests_box_changes_nothing() -> None:
+    """Simulator.advance reads the contact test's candidates from a box round the vehicle and skips the test
+    in a box with none: the same states and contacts as the full scan (``spatial_index=False``), while
+    random thrust pushes it into obstacles and the seabed (flat and sloping), and a new obstacle replaces
+    the index."""
     hits: Counter[str] = Counter()
-    boxed = 0
+    boxed: Counter[bool] = Counter()
     for seed, slope in [(1, (0.0, 0.0)), (2, (0.05, -0.03)), (3, (0.0, 0.2))]:
         sc = crowded(seed, slope)
         v = load_vehicle(sc.vehicle.model)
@@ -241,5 +242,7 @@ def test_skipping_the_contact_test_far_from_obstacles_changes_nothing() -> None:
             assert bits(tuple(fast.state)) == bits(tuple(full.state))
             assert fast.contacts_active == full.contacts_active
             hits.update(c.what for c in a)
-            boxed += fast._clear is not None
-    assert hits["obstacle"] > 0 and hits["seabed"] > 0 and boxed > 0  # every path was taken
+            box = fast._box
+            boxed[box is None or bool(box.candidates)] += 1
+    # every path was taken: contacts with both, the test skipped (a box with no obstacle) and read from a box
+    assert hits["obstacle"] > 0 and hits["seabed"] > 0 and boxed[False] > 0 and boxed[True] > 0
