@@ -31,7 +31,9 @@ from tests.conftest import TRANSIT_DEMO
 VEHICLES = [plant_params(load_vehicle(name)) for name in ("minerva", "bluerov2_heavy")]
 #: with no rpm limit (a constant that is not finite): step runs its loop, not the unrolled thruster function
 UNBOUNDED = dataclasses.replace(VEHICLES[0], max_rpm=(math.inf,) * VEHICLES[0].n_thrusters, _cache={})
-assert UNBOUNDED.thrusters_fn is None and VEHICLES[0].thrusters_fn is not None
+#: ... and with K_T shapes that are not cubic (Horner's loop, not its unrolled form)
+LINEAR = dataclasses.replace(UNBOUNDED, kt_forward=(1.0, -0.5), kt_reverse=(1.0, 0.25), _cache={})
+assert UNBOUNDED.thrusters_fn is None and LINEAR.thrusters_fn is None and VEHICLES[0].thrusters_fn is not None
 
 
 def bits(x: object) -> object:
@@ -167,7 +169,7 @@ def random_case(rng: random.Random, p: PlantParams) -> tuple[State, tuple[float,
     return s, cmd, env, rng.choice((0.01, 0.005, 0.02, 0.1))
 
 
-@pytest.mark.parametrize("p", [*VEHICLES, UNBOUNDED], ids=("minerva", "bluerov2_heavy", "unbounded"))
+@pytest.mark.parametrize("p", [*VEHICLES, UNBOUNDED, LINEAR], ids=("minerva", "bluerov2_heavy", "unbounded", "linear"))
 def test_step_equals_the_reference_bit_for_bit_on_random_inputs(p: PlantParams) -> None:
     rng = random.Random(17)
     for _ in range(3000):
@@ -175,7 +177,7 @@ def test_step_equals_the_reference_bit_for_bit_on_random_inputs(p: PlantParams) 
         assert outcome(step, s, cmd, env, p, dt) == outcome(reference_step, s, cmd, env, p, dt)
 
 
-@pytest.mark.parametrize("p", [*VEHICLES, UNBOUNDED], ids=("minerva", "bluerov2_heavy", "unbounded"))
+@pytest.mark.parametrize("p", [*VEHICLES, UNBOUNDED, LINEAR], ids=("minerva", "bluerov2_heavy", "unbounded", "linear"))
 def test_step_equals_the_reference_along_a_trajectory(p: PlantParams) -> None:
     """Chained steps (the state each produces is the next one's input), through the surface and back."""
     rng = random.Random(4)
