@@ -74,6 +74,10 @@ class WeightedPinvAllocator:
         self._nmax = [float(x) / 60.0 for x in self.max_rpm]
         self._rpm_max = [float(x) for x in self.max_rpm]
         self._dia = [float(x) for x in self.diameter]
+        # for the inlined copies of _shape/_poly in allocate (Horner from the highest coefficient, as _poly)
+        self._kt_fwd_rev = tuple(reversed(self.kt_fwd))
+        self._kt_rev_rev = tuple(reversed(self.kt_rev))
+        self._axis = [tuple(float(c) for c in row) for row in self.axis]
 
     @classmethod
     def for_vehicle(cls, v: VehicleParams) -> WeightedPinvAllocator:
@@ -133,34 +137,99 @@ class WeightedPinvAllocator:
     def allocate(
         self, tau: tuple[float, float, float, float] | list[float], nu_r: tuple[float, float, float] = (0.0, 0.0, 0.0)
     ) -> Allocation:
-        """``tau`` in surge, sway, heave, yaw; ``nu_r`` the body velocity through the water (u, v, w)."""
+        """``tau`` in surge, sway, heave, yaw; ``nu_r`` the body velocity through the water (u, v, w).
+
+        Every control step runs this, so the per-thruster work is scalar Python on floats with
+        :meth:`_shape`, :meth:`thrust_limits` and :meth:`rpm_for` inlined (the same operations in the same
+        order, so the same bits; tests/common/test_allocation_fast.py holds them to it). The matrix
+        products stay numpy's (their summation order is BLAS's)."""
         t = np.asarray(tau, dtype=float)
         if t.shape != (4,) or not np.all(np.isfinite(t)):
             raise ValueError(f"tau must be 4 finite numbers (surge, sway, heave, yaw), got {tau!r}")
+        tl = t.tolist()
         va = self.axis @ np.asarray(nu_r, dtype=float)
-        lo, hi = self.thrust_limits(va)
-        f_p = self.p @ np.array([0.0, 0.0, t[2], t[3]])
-        f_s = self.p @ np.array([t[0], t[1], 0.0, 0.0])
-        s_p = _largest_scale(np.zeros(self.n), f_p, lo, hi)
-        base = s_p * f_p
-        s_s = _largest_scale(base, f_s, lo, hi)
-        f = np.clip(base + s_s * f_s, lo, hi)
-        fl, val, lol, hil, top = f.tolist(), va.tolist(), lo.tolist(), hi.tolist(), self._rpm_max
-        rpm = [max(-top[i], min(top[i], self.rpm_for(fl[i], i, val[i]))) for i in range(self.n)]
+        val = va.tolist()
+        n = len(val)
+        f_p = (self.p @ np.array([0.0, 0.0, tl[2], tl[3]])).tolist()
+        f_s = (self.p @ np.array([tl[0], tl[1], 0.0, 0.0])).tolist()
+        kf, kr, dia, nmaxs, top = self._kf, self._kr, self._dia, self._nmax, self._rpm_max
+        cf, cr = self._kt_fwd_rev, self._kt_rev_rev
+        lol = [0.0] * n
+        hil = [0.0] * n
+        for i in range(n):  # thrust_limits
+            v, nmax, d = val[i], nmaxs[i], dia[i]
+            j = v / (nmax * d)
+            j = j if j < J_MAX else J_MAX
+            j = j if j > -J_MAX else -J_MAX
+            y = 0.0
+            for a in cf:
+                y = y * j + a
+            y = y if y < SHAPE_CEIL else SHAPE_CEIL
+            y = y if y > SHAPE_FLOOR else SHAPE_FLOOR
+            hil[i] = kf[i] * y * nmax * nmax
+            j = v / (-nmax * d)
+            j = j if j < J_MAX else J_MAX
+            j = j if j > -J_MAX else -J_MAX
+            y = 0.0
+            for a in cr:
+                y = y * j + a
+            y = y if y < SHAPE_CEIL else SHAPE_CEIL
+            y = y if y > SHAPE_FLOOR else SHAPE_FLOOR
+            lol[i] = -kr[i] * y * nmax * nmax
+        s_p = _largest_scale_l([0.0] * n, f_p, lol, hil)
+        base = [s_p * x for x in f_p]
+        s_s = _largest_scale_l(base, f_s, lol, hil)
+        fl = [0.0] * n
+        for i in range(n):  # np.clip(base + s_s * f_s, lo, hi) as numpy does it: max (NaN kept), then min
+            x = base[i] + s_s * f_s[i]
+            lo, hi = lol[i], hil[i]
+            x = x if x > lo or x != x else lo
+            fl[i] = x if x < hi or x != x else hi
+        iterations = self.iterations
+        rpm = [0.0] * n
+        for i in range(n):  # rpm_for, clamped to the rated rpm
+            f = fl[i]
+            if f == 0.0:
+                r = 0.0
+            else:
+                forward = f > 0.0
+                k = kf[i] if forward else kr[i]
+                c = cf if forward else cr
+                d, v = dia[i], val[i]
+                sgn = 1.0 if forward else -1.0
+                fa = abs(f)
+                ns = sgn * math.sqrt(fa / k)
+                for _ in range(iterations):
+                    j = v / (ns * d)
+                    j = j if j < J_MAX else J_MAX
+                    j = j if j > -J_MAX else -J_MAX
+                    y = 0.0
+                    for a in c:
+                        y = y * j + a
+                    y = y if y < SHAPE_CEIL else SHAPE_CEIL
+                    y = y if y > SHAPE_FLOOR else SHAPE_FLOOR
+                    ns = sgn * math.sqrt(fa / (k * y))
+                r = 60.0 * ns
+            tp = top[i]
+            r = r if r < tp else tp  # max(-top, min(top, r))
+            rpm[i] = r if r > -tp else -tp
         saturated = bool(s_p < 1.0 - 1e-9 or s_s < 1.0 - 1e-9)
         at_limit = [
-            bool(saturated and (fl[i] >= hil[i] * (1 - 1e-6) or fl[i] <= lol[i] * (1 - 1e-6))) for i in range(self.n)
+            bool(saturated and (fl[i] >= hil[i] * (1 - 1e-6) or fl[i] <= lol[i] * (1 - 1e-6))) for i in range(n)
         ]
-        got = self.t4 @ f
-        return Allocation(
-            rpm, (float(got[0]), float(got[1]), float(got[2]), float(got[3])), saturated, at_limit, s_p, s_s
-        )
+        got = (self.t4 @ np.array(fl)).tolist()
+        return Allocation(rpm, (got[0], got[1], got[2], got[3]), saturated, at_limit, s_p, s_s)
 
 
 def _largest_scale(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
     """Largest s in [0, 1] with lo <= a + s b <= hi for every element (a itself within the bounds)."""
+    return _largest_scale_l(a.tolist(), b.tolist(), lo.tolist(), hi.tolist())
+
+
+def _largest_scale_l(a: list[float], b: list[float], lo: list[float], hi: list[float]) -> float:
+    """:func:`_largest_scale` on lists of floats (the allocation's own form)."""
     s = 1.0
-    for ai, bi, low, high in zip(a.tolist(), b.tolist(), lo.tolist(), hi.tolist(), strict=True):
+    for ai, bi, low, high in zip(a, b, lo, hi, strict=True):
         if bi > 1e-12:
             s = min(s, (high - ai) / bi)
         elif bi < -1e-12:
