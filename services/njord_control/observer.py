@@ -49,6 +49,20 @@ MAX_PREDICT_STEPS = 50
 HISTORY_STEPS = 30
 #: Inputs the quality figure counts (altitude is not needed to control).
 CORE = ("north", "east", "depth", "heading", "yaw_rate", "surge", "sway")
+#: Every Sensors field the observer reads, the sensor of each, and each sensor's fields in that order.
+ALL_FIELDS = (*FIELDS, "altitude")
+SENSOR_OF = {f: FIELDS[f][0] if f in FIELDS else "altitude" for f in ALL_FIELDS}
+SENSOR_FIELDS: dict[str, tuple[str, ...]] = {
+    sensor: tuple(f for f in ALL_FIELDS if SENSOR_OF[f] == sensor) for sensor in dict.fromkeys(SENSOR_OF.values())
+}
+#: The entries of the transition matrix F = I + A dt that the model sets (the rest stay the identity's).
+_F_ENTRIES = (
+    (IN, IPSI), (IN, IU), (IN, IV), (IE, IPSI), (IE, IU), (IE, IV), (ID, IW), (IPSI, IR),
+    (IU, IU), (IU, IPSI), (IU, ICN), (IU, ICE), (IV, IV), (IV, IPSI), (IV, ICN), (IV, ICE),
+    (IW, IW), (IW, IBZ), (IR, IR), (IR, IBPSI),
+)  # fmt: skip
+_F_FLAT = np.array([i * N_STATE + j for i, j in _F_ENTRIES])
+_DIAG = np.diag_indices(N_STATE)
 
 
 @dataclass
@@ -161,6 +175,12 @@ class EkfObserver:
         pose = (nz.q_pos, nz.q_pos, nz.q_pos, nz.q_psi)
         vel = (nz.q_vel, nz.q_vel, nz.q_vel, nz.q_yaw_rate)
         self.q = np.array([*pose, *vel, nz.q_current, nz.q_current, nz.q_bias_z, nz.q_bias_psi])
+        # the per-step model on Python floats (numpy scalar arithmetic is ~10x slower, the same IEEE bits)
+        self._m = [float(c) for c in self.m4]
+        self._dl = [float(c) for c in self.dl]
+        self._dq = [float(c) for c in self.dq]
+        self._f = np.eye(N_STATE)  # F = I + A dt: only the _F_ENTRIES change, set each prediction
+        self._qdt: dict[float, np.ndarray] = {}  # q * dt per step length
         if self.health is None:
             self.health = SensorHealth(std=nz.sensor_std())
 
@@ -174,7 +194,8 @@ class EkfObserver:
         nz = self.noise
         if self.vessel is None:
             return nz.position_m
-        rng = math.sqrt((x[IN] - self.vessel[0]) ** 2 + (x[IE] - self.vessel[1]) ** 2 + x[ID] ** 2)
+        n, e, d = float(x[IN]), float(x[IE]), float(x[ID])  # float ** 2 is libm's pow, as numpy's scalar
+        rng = math.sqrt((n - self.vessel[0]) ** 2 + (e - self.vessel[1]) ** 2 + d**2)
         return math.sqrt(nz.position_m**2 + (nz.usbl_per_m * rng) ** 2)
 
     def _start(self, s: Sensors) -> np.ndarray:
@@ -191,51 +212,54 @@ class EkfObserver:
         return x
 
     def _predict(self, tau: tuple[float, float, float, float], dt: float) -> None:
+        """One Euler step of the model and F P F^T + Q dt. Scalar work on Python floats, the transition
+        matrix kept between steps with only its model entries rewritten (each ``identity + a * dt``, as
+        ``np.eye + A * dt`` gives them); the matrix products stay numpy's."""
         x, p = self.x, self.p
         assert x is not None and p is not None
-        c, s = math.cos(x[IPSI]), math.sin(x[IPSI])
-        u, v, w, r, cn, ce = x[IU], x[IV], x[IW], x[IR], x[ICN], x[ICE]
+        xn, xe, xd, psi, u, v, w, r, cn, ce, bz, bpsi = x.tolist()
+        c, s = math.cos(psi), math.sin(psi)
         ur = u - (c * cn + s * ce)
         vr = v - (-s * cn + c * ce)
-        m, dl, dq = self.m4, self.dl, self.dq
+        m, dl, dq = self._m, self._dl, self._dq
         du = (tau[0] - (dl[0] + dq[0] * abs(ur)) * ur) / m[0]
         dv = (tau[1] - (dl[1] + dq[1] * abs(vr)) * vr) / m[1]
-        dw = (tau[2] - (dl[2] + dq[2] * abs(w)) * w - self.net_buoyancy_n + x[IBZ]) / m[2]
-        dr = (tau[3] - (dl[3] + dq[3] * abs(r)) * r + x[IBPSI]) / m[3]
-        # Jacobian of the continuous model
-        a = np.zeros((N_STATE, N_STATE))
-        a[IN, IPSI], a[IN, IU], a[IN, IV] = -s * u - c * v, c, -s
-        a[IE, IPSI], a[IE, IU], a[IE, IV] = c * u - s * v, s, c
-        a[ID, IW] = 1.0
-        a[IPSI, IR] = 1.0
+        dw = (tau[2] - (dl[2] + dq[2] * abs(w)) * w - self.net_buoyancy_n + bz) / m[2]
+        dr = (tau[3] - (dl[3] + dq[3] * abs(r)) * r + bpsi) / m[3]
+        # Jacobian of the continuous model, in the order of _F_ENTRIES
         gu = -(dl[0] + 2.0 * dq[0] * abs(ur)) / m[0]  # d(du)/d(ur)
         gv = -(dl[1] + 2.0 * dq[1] * abs(vr)) / m[1]
-        a[IU, IU] = gu
-        a[IU, IPSI] = gu * (s * cn - c * ce)
-        a[IU, ICN], a[IU, ICE] = gu * -c, gu * -s
-        a[IV, IV] = gv
-        a[IV, IPSI] = gv * (c * cn + s * ce)
-        a[IV, ICN], a[IV, ICE] = gv * s, gv * -c
-        a[IW, IW] = -(dl[2] + 2.0 * dq[2] * abs(w)) / m[2]
-        a[IW, IBZ] = 1.0 / m[2]
-        a[IR, IR] = -(dl[3] + 2.0 * dq[3] * abs(r)) / m[3]
-        a[IR, IBPSI] = 1.0 / m[3]
-        f = np.eye(N_STATE) + a * dt
-        x[IN] += (c * u - s * v) * dt
-        x[IE] += (s * u + c * v) * dt
-        x[ID] += w * dt
-        x[IPSI] = wrap_angle(x[IPSI] + r * dt)
-        x[IU] += du * dt
-        x[IV] += dv * dt
-        x[IW] += dw * dt
-        x[IR] += dr * dt
+        a = (
+            -s * u - c * v, c, -s,
+            c * u - s * v, s, c,
+            1.0, 1.0,
+            gu, gu * (s * cn - c * ce), gu * -c, gu * -s,
+            gv, gv * (c * cn + s * ce), gv * s, gv * -c,
+            -(dl[2] + 2.0 * dq[2] * abs(w)) / m[2], 1.0 / m[2],
+            -(dl[3] + 2.0 * dq[3] * abs(r)) / m[3], 1.0 / m[3],
+        )  # fmt: skip
+        f = self._f
+        f.put(_F_FLAT, [(1.0 if i == j else 0.0) + aij * dt for (i, j), aij in zip(_F_ENTRIES, a, strict=True)])
+        x[:ICN] = (
+            xn + (c * u - s * v) * dt,
+            xe + (s * u + c * v) * dt,
+            xd + w * dt,
+            wrap_angle(psi + r * dt),
+            u + du * dt,
+            v + dv * dt,
+            w + dw * dt,
+            r + dr * dt,
+        )
         p[:] = f @ p @ f.T
-        p[np.diag_indices(N_STATE)] += self.q * dt
+        qdt = self._qdt.get(dt)
+        if qdt is None:
+            qdt = self._qdt[dt] = self.q * dt
+        p[_DIAG] += qdt
 
     def _sigmas(self, i: int, innovation: float, std: float) -> float:
         """An innovation of state ``i`` in standard deviations of its prediction (beyond ``gate_sigma``: gated)."""
         assert self.p is not None
-        return abs(innovation) / math.sqrt(self.p[i, i] + std * std)
+        return abs(innovation) / math.sqrt(float(self.p[i, i]) + std * std)
 
     def _predict_to(self, t_s: float, tau: tuple[float, float, float, float], dt: float) -> None:
         """Predict over the time since the last sensors, in steps of at most ``dt``. In lockstep that is one
@@ -258,16 +282,16 @@ class EkfObserver:
         assert x is not None and p is not None
         if resync:
             p[i, i] += innovation * innovation
-        s = p[i, i] + std * std
+        s = float(p[i, i]) + std * std
         k = p[:, i] / s
         x += k * innovation
-        p -= np.outer(k, p[i, :])
-        x[IPSI] = wrap_angle(x[IPSI])
+        p -= k[:, None] * p[i]  # np.outer(k, p[i]), without its ravel and checks
+        x[IPSI] = wrap_angle(float(x[IPSI]))
 
     def _innovation(self, sens: Sensors, f: str) -> float:
         assert self.x is not None
         i = FIELDS[f][1]
-        y = float(getattr(sens, f).value - self.x[i])
+        y = getattr(sens, f).value - float(self.x[i])
         return wrap_angle(y) if i == IPSI else y
 
     # ------------------------------------------------------------------ step
@@ -279,19 +303,20 @@ class EkfObserver:
         health = self.health
         assert health is not None
         fresh: dict[str, bool] = {}
-        for f in (*FIELDS, "altitude"):
-            m = getattr(sens, f)
-            fresh[f] = m.t_s > self.last_t.get(f, -math.inf)
-            if fresh[f]:
-                self.last_t[f] = m.t_s
-        good = {f: getattr(sens, f).valid and _good(getattr(sens, f), lo, hi) for f, (_, _, lo, hi) in FIELDS.items()}
-        good["altitude"] = sens.altitude.valid and _good(sens.altitude, 0.0, 12000.0)
+        good: dict[str, bool] = {}
         bad_sensors = set()
-        for f in (*FIELDS, "altitude"):
+        last_t = self.last_t
+        for f, lo, hi in _RANGES:
             m = getattr(sens, f)
+            t_m = m.t_s
+            fresh[f] = is_fresh = t_m > last_t.get(f, -math.inf)
+            if is_fresh:
+                last_t[f] = t_m
+            val = m.value
+            good[f] = ok = m.valid and math.isfinite(val) and lo <= val <= hi  # _good, inlined
             # a flag the sensor raised itself (no bottom lock) is not a rejection; garbage is
-            if fresh[f] and m.valid and not good[f]:
-                bad_sensors.add(_sensor_of(f))
+            if is_fresh and m.valid and not ok:
+                bad_sensors.add(SENSOR_OF[f])
         sampled = self._track(sens, fresh, good)
         if self.x is None:
             if not all(good[f] for f in ("north", "east", "depth", "heading")):
@@ -324,7 +349,7 @@ class EkfObserver:
             self.altitude = None
         elif fresh["altitude"] or not good["altitude"]:
             self.altitude = sens.altitude.value if good["altitude"] else None
-        usable = {f: ok and not health.dropped(_sensor_of(f)) for f, ok in good.items()}
+        usable = {f: ok and not health.dropped(SENSOR_OF[f]) for f, ok in good.items()}
         return self.nav(sens.t_s, usable)
 
     def _fuse(
@@ -368,9 +393,10 @@ class EkfObserver:
     def _stds(self) -> dict[str, float]:
         assert self.x is not None
         nz = self.noise
+        usbl = self._usbl_std(self.x)
         return {
-            "north": self._usbl_std(self.x),
-            "east": self._usbl_std(self.x),
+            "north": usbl,
+            "east": usbl,
             "depth": nz.depth_m,
             "heading": nz.heading_rad,
             "yaw_rate": nz.yaw_rate_rad_s,
@@ -381,45 +407,49 @@ class EkfObserver:
     def _track(self, sens: Sensors, fresh: dict[str, bool], good: dict[str, bool]) -> list[str]:
         """Hand every sensor's fresh sample to the health monitor (its values when all its fields are usable,
         else a break in its repeats); the sensors that had a usable fresh sample."""
-        assert self.health is not None
-        fields: dict[str, list[str]] = {}
-        for f in (*FIELDS, "altitude"):
-            fields.setdefault(_sensor_of(f), []).append(f)
+        health = self.health
+        assert health is not None
         sampled = []
-        for sensor, fs in fields.items():
+        for sensor, fs in SENSOR_FIELDS.items():
             if not any(fresh[f] for f in fs):
                 continue
             if all(good[f] for f in fs):
-                self.health.sample(sensor, sens.t_s, tuple(float(getattr(sens, f).value) for f in fs))
+                health.sample(sensor, sens.t_s, tuple(float(getattr(sens, f).value) for f in fs))
                 sampled.append(sensor)
             else:
-                self.health.interrupt(sensor)
+                health.interrupt(sensor)
         return sampled
 
     def nav(self, t: float, good: dict[str, bool]) -> NavState:
         x, p = self.x, self.p
         assert x is not None and p is not None
-        fresh = sum(good[c] and t - self.last_t.get(c, -math.inf) <= self.max_age_s for c in CORE) / len(CORE)
+        last_t, max_age = self.last_t, self.max_age_s
+        fresh = sum(good[c] and t - last_t.get(c, -math.inf) <= max_age for c in CORE) / len(CORE)
+        xl = x.tolist()
         return NavState(
-            north=float(x[IN]),
-            east=float(x[IE]),
-            depth=float(x[ID]),
-            psi=float(x[IPSI]),
-            u=float(x[IU]),
-            v=float(x[IV]),
-            w=float(x[IW]),
-            r=float(x[IR]),
-            current_n=float(x[ICN]),
-            current_e=float(x[ICE]),
+            north=xl[IN],
+            east=xl[IE],
+            depth=xl[ID],
+            psi=xl[IPSI],
+            u=xl[IU],
+            v=xl[IV],
+            w=xl[IW],
+            r=xl[IR],
+            current_n=xl[ICN],
+            current_e=xl[ICE],
             altitude=self.altitude,
             quality=fresh,
             rejected=self.total_rejected,
-            pos_std_m=math.sqrt(max(0.0, p[IN, IN] + p[IE, IE])),
+            pos_std_m=math.sqrt(max(0.0, float(p[IN, IN]) + float(p[IE, IE]))),
         )
 
 
 def _sensor_of(f: str) -> str:
-    return FIELDS[f][0] if f in FIELDS else "altitude"
+    return SENSOR_OF[f]
+
+
+#: (field, plausible range) of every field read, in ALL_FIELDS order.
+_RANGES = (*((f, lo, hi) for f, (_, _, lo, hi) in FIELDS.items()), ("altitude", 0.0, 12000.0))
 
 
 #: Observers by name (a scenario-free factory: vehicle, net buoyancy, noise, vessel).
