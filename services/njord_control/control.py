@@ -240,7 +240,8 @@ class Controller:
                 target, shown, code, alarm = self._autonomy_target(nav, setpoint, t)
             ref = model.step(target, dt)
         tau = self.pid.force(nav, ref)
-        if not all(math.isfinite(x) for x in tau):  # never reached with a sane estimate; never crash on it
+        fin = math.isfinite  # never reached with a sane estimate; never crash on it
+        if not (fin(tau[0]) and fin(tau[1]) and fin(tau[2]) and fin(tau[3])):
             self.pid.reset_integral()
             tau = (0.0, 0.0, self.net_buoyancy_n, 0.0)
             if not alarm:

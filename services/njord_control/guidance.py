@@ -67,6 +67,14 @@ class ReferenceModel:
     aligning: bool = False
     h_target: tuple[float, float] | None = None
     last_sp: tuple[float, float] | None = None
+    #: the params' per-step constants, computed once (each the same expression the step would evaluate)
+    _k: _Constants | None = field(default=None, init=False, repr=False, compare=False)
+
+    def _constants(self) -> _Constants:
+        k = self._k
+        if k is None or k.params is not self.params:
+            k = self._k = _Constants.of(self.params)
+        return k
 
     @classmethod
     def at(cls, params: ControlParams, north: float, east: float, depth: float, psi: float) -> ReferenceModel:
@@ -92,13 +100,12 @@ class ReferenceModel:
         if not self.params.turn_first:
             self.h_target = new
             return new
+        tol = self._constants().turn_tol
         if self.last_sp is None or math.dist(self.last_sp, new) > NEW_WAYPOINT_M:
             far = math.dist((self.x[0], self.x[1]), new) > TURN_FIRST_MIN_DIST_M
-            self.aligning = far and abs(wrap_angle(tg.heading - self.x[3])) > math.radians(
-                self.params.turn_first_tol_deg
-            )
+            self.aligning = far and abs(wrap_angle(tg.heading - self.x[3])) > tol
             self.last_sp = new
-        if self.aligning and abs(wrap_angle(tg.heading - self.x[3])) <= math.radians(self.params.turn_first_tol_deg):
+        if self.aligning and abs(wrap_angle(tg.heading - self.x[3])) <= tol:
             self.aligning = False
         if not self.aligning:
             self.h_target = new
@@ -106,15 +113,14 @@ class ReferenceModel:
 
     def step(self, tg: Target, dt: float) -> Reference:
         """Advance the references one step towards ``tg``."""
-        p = self.params
+        k = self._constants()
         hn, he = self._turn_first(tg)
         goal = (hn, he, tg.depth, self.x[3] + wrap_angle(tg.heading - self.x[3]))
-        vmax = (max(tg.speed, 1e-3), max(tg.heave, 1e-3), math.radians(p.max_yaw_rate_deg_s))
-        amax = (p.max_accel_mps2, p.max_accel_mps2, math.radians(p.max_yaw_rate_deg_s) / 4.0)
+        vmax = (max(tg.speed, 1e-3), max(tg.heave, 1e-3), k.max_rate)
+        amax = k.amax
         x, v, a = self.x, self.v, self.a
-        for i in range(4):
-            w, z = p.reference_omega[i], p.reference_zeta[i]
-            jerk = w**3 * (goal[i] - x[i]) - (2 * z + 1) * w * w * v[i] - (2 * z + 1) * w * a[i]
+        for i, (w3, c2, c1) in enumerate(k.jerk):  # w**3, (2 z + 1) w w, (2 z + 1) w
+            jerk = w3 * (goal[i] - x[i]) - c2 * v[i] - c1 * a[i]
             a[i] += jerk * dt
         _limit_vec(a, (0, 1), amax[0])
         _limit_vec(a, (2,), amax[1])
@@ -144,9 +150,33 @@ class ReferenceModel:
         return self.ref
 
 
+@dataclass(frozen=True)
+class _Constants:
+    """What :meth:`ReferenceModel.step` needs of its params each step, evaluated once."""
+
+    params: ControlParams
+    jerk: tuple[tuple[float, float, float], ...]  # per DOF: w**3, (2 z + 1) w w, (2 z + 1) w
+    max_rate: float
+    amax: tuple[float, float, float]
+    turn_tol: float
+
+    @classmethod
+    def of(cls, p: ControlParams) -> _Constants:
+        jerk = tuple(
+            (w**3, (2 * z + 1) * w * w, (2 * z + 1) * w)
+            for w, z in zip(p.reference_omega[:4], p.reference_zeta[:4], strict=True)
+        )
+        rate = math.radians(p.max_yaw_rate_deg_s)
+        amax = (p.max_accel_mps2, p.max_accel_mps2, math.radians(p.max_yaw_rate_deg_s) / 4.0)
+        return cls(p, jerk, rate, amax, math.radians(p.turn_first_tol_deg))
+
+
 def _limit_vec(vec: list[float], idx: tuple[int, ...], lim: float) -> bool:
     """Scale the components ``idx`` of ``vec`` so their norm is at most ``lim``; True if it was over."""
-    norm = math.sqrt(sum(vec[i] * vec[i] for i in idx))
+    ss = 0  # as sum(): int 0 plus the squares in order (one or two of them, so no compensation either)
+    for i in idx:
+        ss += vec[i] * vec[i]
+    norm = math.sqrt(ss)
     if norm <= lim:
         return False
     for i in idx:

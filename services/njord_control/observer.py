@@ -55,6 +55,7 @@ SENSOR_OF = {f: FIELDS[f][0] if f in FIELDS else "altitude" for f in ALL_FIELDS}
 SENSOR_FIELDS: dict[str, tuple[str, ...]] = {
     sensor: tuple(f for f in ALL_FIELDS if SENSOR_OF[f] == sensor) for sensor in dict.fromkeys(SENSOR_OF.values())
 }
+assert all(1 <= len(fs) <= 2 for fs in SENSOR_FIELDS.values())  # _track's unrolled any() and all()
 #: The entries of the transition matrix F = I + A dt that the model sets (the rest stay the identity's).
 _F_ENTRIES = (
     (IN, IPSI), (IN, IU), (IN, IV), (IE, IPSI), (IE, IU), (IE, IV), (ID, IW), (IPSI, IR),
@@ -410,10 +411,10 @@ class EkfObserver:
         health = self.health
         assert health is not None
         sampled = []
-        for sensor, fs in SENSOR_FIELDS.items():
-            if not any(fresh[f] for f in fs):
+        for sensor, fs in SENSOR_FIELDS.items():  # one or two fields: no generators for any() and all()
+            if not (fresh[fs[0]] or (len(fs) > 1 and fresh[fs[1]])):
                 continue
-            if all(good[f] for f in fs):
+            if good[fs[0]] and (len(fs) == 1 or good[fs[1]]):
                 health.sample(sensor, sens.t_s, tuple(float(getattr(sens, f).value) for f in fs))
                 sampled.append(sensor)
             else:

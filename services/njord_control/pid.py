@@ -10,9 +10,10 @@ damping feed-forward works on the velocity through the water.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
-from common.mathutil import ned_to_body, wrap_angle
+from common.mathutil import wrap_angle
 from common.vehicle import VehicleParams
 from services.njord_control.guidance import Reference
 from services.njord_control.observer import NavState
@@ -66,17 +67,22 @@ class NonlinearPID:
         return nav.north - ref.north, nav.east - ref.east, nav.depth - ref.depth, wrap_angle(nav.psi - ref.psi)
 
     def force(self, nav: NavState, ref: Reference) -> tuple[float, float, float, float]:
+        """The control law; the five rotations into the body frame share one cos and sin (each is
+        common.mathutil.ned_to_body's expression)."""
         g, m = self.gains, self.m4
         en, ee, ed, epsi = self.errors(nav, ref)
-        ex, ey = ned_to_body(en, ee, nav.psi)
-        zx, zy = ned_to_body(self.integral[0], self.integral[1], nav.psi)
-        ur, vr = ned_to_body(ref.vn, ref.ve, nav.psi)
-        axr, ayr = ned_to_body(ref.an, ref.ae, nav.psi)
-        cu, cv = ned_to_body(nav.current_n, nav.current_e, nav.psi)
+        c, s = math.cos(nav.psi), math.sin(nav.psi)
+        ex, ey = c * en + s * ee, -s * en + c * ee
+        zn, ze = self.integral[0], self.integral[1]
+        zx, zy = c * zn + s * ze, -s * zn + c * ze
+        ur, vr = c * ref.vn + s * ref.ve, -s * ref.vn + c * ref.ve
+        axr, ayr = c * ref.an + s * ref.ae, -s * ref.an + c * ref.ae
+        cn, ce = nav.current_n, nav.current_e
+        cu, cv = c * cn + s * ce, -s * cn + c * ce
         rel = (ur - cu, vr - cv, ref.vd, ref.r)
-        ff = [self.d_lin[i] * rel[i] + self.d_quad[i] * abs(rel[i]) * rel[i] for i in range(4)]
+        dl, dq = self.d_lin, self.d_quad
         acc = (axr, ayr, ref.ad, ref.ar)
-        ff = [ff[i] + m[i] * acc[i] for i in range(4)]
+        ff = [(dl[i] * rel[i] + dq[i] * abs(rel[i]) * rel[i]) + m[i] * acc[i] for i in range(4)]
         ff[2] += self.net_buoyancy_n  # push down against the known net buoyancy
         zi = self.integral
         return (
