@@ -15,7 +15,7 @@ The baseline is another commit's domain code (``git archive`` into a temporary d
 subprocess of this same script, so harness and inputs are the same; its outputs must equal the current
 code's exactly (floats compared by their bits).
 
-    python bench/njord_step.py [--baseline a9e486d] [--repeat 5] [--no-baseline]
+    python bench/njord_step.py [--baseline a9e486d] [--rounds 3] [--repeat 2] [--no-baseline]
 """
 
 from __future__ import annotations
@@ -269,29 +269,42 @@ def parts(stream: Stream) -> dict[str, float]:
     return acc
 
 
-def worker(streams: dict[str, Stream], repeat: int, out: Path) -> None:
-    """Time and record every stream with the code under ROOT; results pickled to ``out``."""
+def worker(streams: dict[str, Stream], repeat: int, out: Path, record: bool) -> None:
+    """Time (and with ``record`` record) every stream with the code under ROOT; results pickled to ``out``."""
     import services
 
     assert Path(services.__file__).resolve().is_relative_to(ROOT.resolve()), services.__file__
     res: dict[str, Any] = {}
     for name, st in streams.items():
-        _, rec = replay(st, record=True)
+        rec = replay(st, record=True)[1] if record else None
         cpu = min(replay(st, record=False)[0] for _ in range(repeat))
-        part = parts(st)
+        runs = [parts(st) for _ in range(repeat)]
+        part = {p: min(r[p] for r in runs) for p in runs[0]}
         res[name] = {"steps": len(st.steps), "cpu": cpu, "parts": part, "rec": rec}
     with out.open("wb") as f:
         pickle.dump(res, f)
 
 
-def _run_worker(root: Path | None, streams: Path, repeat: int) -> dict[str, Any]:
+def _merge(a: dict[str, Any] | None, b: dict[str, Any]) -> dict[str, Any]:
+    """The fastest of two rounds' figures, per stream and part; the records of the round that has them."""
+    if a is None:
+        return b
+    for name, r in b.items():
+        m = a[name]
+        m["cpu"] = min(m["cpu"], r["cpu"])
+        m["parts"] = {p: min(m["parts"][p], r["parts"][p]) for p in m["parts"]}
+        m["rec"] = m["rec"] if m["rec"] is not None else r["rec"]
+    return a
+
+
+def _run_worker(root: Path | None, streams: Path, repeat: int, record: bool) -> dict[str, Any]:
     with tempfile.NamedTemporaryFile(suffix=".pkl", delete=False) as tf:
         out = Path(tf.name)
     env = dict(os.environ)
     if root is not None:
         env["NJORD_BENCH_ROOT"] = str(root)
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", str(out), "--streams", str(streams),
-           "--repeat", str(repeat)]  # fmt: skip
+           "--repeat", str(repeat)] + (["--record"] if record else [])  # fmt: skip
     subprocess.run(cmd, check=True, env=env, cwd=str(root or REPO))
     with out.open("rb") as f:
         res = pickle.load(f)
@@ -307,22 +320,28 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline", default=BASELINE, help="commit whose domain code is the baseline")
     ap.add_argument("--no-baseline", action="store_true", help="time the current code only")
-    ap.add_argument("--repeat", type=int, default=5, help="replays per stream, the fastest counts")
+    ap.add_argument("--repeat", type=int, default=2, help="replays per stream and round, the fastest counts")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds, current and baseline alternating")
     ap.add_argument("--log", type=Path, default=LOG)
     ap.add_argument("--streams", type=Path, default=STREAMS, help="stream cache (built when missing)")
     ap.add_argument("--worker", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--record", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     streams = build_streams(a.log, a.streams)
     if a.worker:
-        worker(streams, a.repeat, a.worker)
+        worker(streams, a.repeat, a.worker, a.record)
         return 0
-    cur = _run_worker(None, a.streams, a.repeat)
-    base = None
-    if not a.no_baseline:
-        with tempfile.TemporaryDirectory() as tmp:
+    cur: dict[str, Any] | None = None
+    base: dict[str, Any] | None = None
+    with tempfile.TemporaryDirectory() as tmp:
+        if not a.no_baseline:
             arch = subprocess.run(["git", "-C", str(REPO), "archive", a.baseline], check=True, capture_output=True)
             subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
-            base = _run_worker(Path(tmp), a.streams, a.repeat)
+        for k in range(max(1, a.rounds)):  # alternating, so a busy machine slows both alike
+            cur = _merge(cur, _run_worker(None, a.streams, a.repeat, record=k == 0))
+            if not a.no_baseline:
+                base = _merge(base, _run_worker(Path(tmp), a.streams, a.repeat, record=k == 0))
+    assert cur is not None
     ok = True
     for name, r in cur.items():
         us = 1e6 * r["cpu"] / r["steps"]

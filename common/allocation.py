@@ -74,10 +74,8 @@ class WeightedPinvAllocator:
         self._nmax = [float(x) / 60.0 for x in self.max_rpm]
         self._rpm_max = [float(x) for x in self.max_rpm]
         self._dia = [float(x) for x in self.diameter]
-        # for the inlined copies of _shape/_poly in allocate (Horner from the highest coefficient, as _poly)
-        self._kt_fwd_rev = tuple(reversed(self.kt_fwd))
-        self._kt_rev_rev = tuple(reversed(self.kt_rev))
-        self._axis = [tuple(float(c) for c in row) for row in self.axis]
+        self._shape_fwd = _shape_fn(self.kt_fwd)
+        self._shape_rev = _shape_fn(self.kt_rev)
 
     @classmethod
     def for_vehicle(cls, v: VehicleParams) -> WeightedPinvAllocator:
@@ -139,43 +137,24 @@ class WeightedPinvAllocator:
     ) -> Allocation:
         """``tau`` in surge, sway, heave, yaw; ``nu_r`` the body velocity through the water (u, v, w).
 
-        Every control step runs this, so the per-thruster work is scalar Python on floats with
-        :meth:`_shape`, :meth:`thrust_limits` and :meth:`rpm_for` inlined (the same operations in the same
-        order, so the same bits; tests/common/test_allocation_fast.py holds them to it). The matrix
-        products stay numpy's (their summation order is BLAS's)."""
-        t = np.asarray(tau, dtype=float)
-        if t.shape != (4,) or not np.all(np.isfinite(t)):
-            raise ValueError(f"tau must be 4 finite numbers (surge, sway, heave, yaw), got {tau!r}")
-        tl = t.tolist()
+        Every control step runs this, so the per-thruster work is scalar Python on floats: :meth:`thrust_limits`
+        and :meth:`rpm_for` inlined, :meth:`_shape` one closure per direction (the same operations in the same
+        order, so the same bits; tests/common/test_allocation_fast.py holds them to it). The matrix products
+        stay numpy's (their summation order is BLAS's)."""
+        tl = _finite4(tau)
         va = self.axis @ np.asarray(nu_r, dtype=float)
         val = va.tolist()
         n = len(val)
         f_p = (self.p @ np.array([0.0, 0.0, tl[2], tl[3]])).tolist()
         f_s = (self.p @ np.array([tl[0], tl[1], 0.0, 0.0])).tolist()
         kf, kr, dia, nmaxs, top = self._kf, self._kr, self._dia, self._nmax, self._rpm_max
-        cf, cr = self._kt_fwd_rev, self._kt_rev_rev
+        shf, shr = self._shape_fwd, self._shape_rev
         lol = [0.0] * n
         hil = [0.0] * n
         for i in range(n):  # thrust_limits
             v, nmax, d = val[i], nmaxs[i], dia[i]
-            j = v / (nmax * d)
-            j = j if j < J_MAX else J_MAX
-            j = j if j > -J_MAX else -J_MAX
-            y = 0.0
-            for a in cf:
-                y = y * j + a
-            y = y if y < SHAPE_CEIL else SHAPE_CEIL
-            y = y if y > SHAPE_FLOOR else SHAPE_FLOOR
-            hil[i] = kf[i] * y * nmax * nmax
-            j = v / (-nmax * d)
-            j = j if j < J_MAX else J_MAX
-            j = j if j > -J_MAX else -J_MAX
-            y = 0.0
-            for a in cr:
-                y = y * j + a
-            y = y if y < SHAPE_CEIL else SHAPE_CEIL
-            y = y if y > SHAPE_FLOOR else SHAPE_FLOOR
-            lol[i] = -kr[i] * y * nmax * nmax
+            hil[i] = kf[i] * shf(v / (nmax * d)) * nmax * nmax
+            lol[i] = -kr[i] * shr(v / (-nmax * d)) * nmax * nmax
         s_p = _largest_scale_l([0.0] * n, f_p, lol, hil)
         base = [s_p * x for x in f_p]
         s_s = _largest_scale_l(base, f_s, lol, hil)
@@ -194,21 +173,13 @@ class WeightedPinvAllocator:
             else:
                 forward = f > 0.0
                 k = kf[i] if forward else kr[i]
-                c = cf if forward else cr
+                shape = shf if forward else shr
                 d, v = dia[i], val[i]
                 sgn = 1.0 if forward else -1.0
                 fa = abs(f)
                 ns = sgn * math.sqrt(fa / k)
                 for _ in range(iterations):
-                    j = v / (ns * d)
-                    j = j if j < J_MAX else J_MAX
-                    j = j if j > -J_MAX else -J_MAX
-                    y = 0.0
-                    for a in c:
-                        y = y * j + a
-                    y = y if y < SHAPE_CEIL else SHAPE_CEIL
-                    y = y if y > SHAPE_FLOOR else SHAPE_FLOOR
-                    ns = sgn * math.sqrt(fa / (k * y))
+                    ns = sgn * math.sqrt(fa / (k * shape(v / (ns * d))))
                 r = 60.0 * ns
             tp = top[i]
             r = r if r < tp else tp  # max(-top, min(top, r))
@@ -219,6 +190,51 @@ class WeightedPinvAllocator:
         ]
         got = (self.t4 @ np.array(fl)).tolist()
         return Allocation(rpm, (got[0], got[1], got[2], got[3]), saturated, at_limit, s_p, s_s)
+
+
+def _shape_fn(c: tuple[float, ...]) -> Callable[[float], float]:
+    """:meth:`WeightedPinvAllocator._shape` for one direction as one closure: the clamps as conditionals
+    (``min``/``max`` of two floats pick the same one) and _poly's Horner loop, unrolled for the cubic fits
+    (the same operations from ``0.0 * j`` on)."""
+    rev = tuple(reversed(c))
+    lo_j, hi_j, floor, ceil = -J_MAX, J_MAX, SHAPE_FLOOR, SHAPE_CEIL
+    if len(rev) == 4:
+        a3, a2, a1, a0 = rev
+
+        def shape(j: float) -> float:
+            j = j if j < hi_j else hi_j
+            j = j if j > lo_j else lo_j
+            y = (((0.0 * j + a3) * j + a2) * j + a1) * j + a0
+            y = y if y < ceil else ceil
+            return y if y > floor else floor
+
+        return shape
+
+    def shape_any(j: float) -> float:
+        j = j if j < hi_j else hi_j
+        j = j if j > lo_j else lo_j
+        y = 0.0
+        for a in rev:
+            y = y * j + a
+        y = y if y < ceil else ceil
+        return y if y > floor else floor
+
+    return shape_any
+
+
+def _finite4(tau: tuple[float, float, float, float] | list[float]) -> list[float]:
+    """``tau`` as 4 finite floats, else ValueError. Four Python floats (every control step's case) are checked
+    without numpy; anything else goes through numpy's conversion, as before."""
+    if type(tau) in (tuple, list) and len(tau) == 4:
+        t0, t1, t2, t3 = tau
+        if type(t0) is float and type(t1) is float and type(t2) is float and type(t3) is float:
+            fin = math.isfinite
+            if fin(t0) and fin(t1) and fin(t2) and fin(t3):
+                return [t0, t1, t2, t3]
+    t = np.asarray(tau, dtype=float)
+    if t.shape != (4,) or not np.all(np.isfinite(t)):
+        raise ValueError(f"tau must be 4 finite numbers (surge, sway, heave, yaw), got {tau!r}")
+    return t.tolist()
 
 
 def _largest_scale(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:

@@ -334,9 +334,11 @@ class EkfObserver:
             self._predict_to(sens.t_s, tau, dt)
             gated, off = self._fuse(sens, fresh, good, set(health.dropped_sensors))
             bad_sensors |= gated
-            stds = self._stds()
+            stds = None  # as of after the fusion: computed at the first re-sync (rare), before it corrects
             for sensor in sampled:
                 if health.judge(sensor, sens.t_s, sensor in gated, sensor not in off):
+                    if stds is None:
+                        stds = self._stds()
                     for f in FIELDS:  # out of the gate for so long that the estimate must be what is off
                         if _sensor_of(f) == sensor and fresh[f] and good[f]:
                             self._correct(FIELDS[f][1], self._innovation(sens, f), stds[f], resync=True)
@@ -346,11 +348,12 @@ class EkfObserver:
                     self._refuse(sens.t_s - fault.detected_after_s, set(health.dropped_sensors))
         for b in bad_sensors:
             self.rejected[b] += 1
-        if health.dropped("altitude"):
+        dropped = set(health.dropped_sensors)
+        if "altitude" in dropped:
             self.altitude = None
         elif fresh["altitude"] or not good["altitude"]:
             self.altitude = sens.altitude.value if good["altitude"] else None
-        usable = {f: ok and not health.dropped(SENSOR_OF[f]) for f, ok in good.items()}
+        usable = {f: ok and SENSOR_OF[f] not in dropped for f, ok in good.items()}
         return self.nav(sens.t_s, usable)
 
     def _fuse(

@@ -10,7 +10,7 @@ import struct
 import numpy as np
 import pytest
 
-from common.allocation import Allocation, WeightedPinvAllocator, _largest_scale
+from common.allocation import Allocation, WeightedPinvAllocator, _largest_scale, _shape_fn
 from common.vehicle import load_vehicle
 
 
@@ -79,3 +79,16 @@ def test_fast_allocation_still_refuses_bad_demands() -> None:
     for bad in ([math.nan, 0.0, 0.0, 0.0], [0.0, math.inf, 0.0, 0.0], [1.0, 2.0, 3.0]):
         with pytest.raises(ValueError):
             al.allocate(bad)
+
+
+@pytest.mark.parametrize("coeffs", [(1.0, -1.32, -0.5, 0.48), (1.0,), (1.0, -0.4), (1.0, -11.2, 6.8, 6.0, -0.3)])
+def test_shape_closure_same_as_shape(coeffs: tuple[float, ...]) -> None:
+    """The unrolled cubic and the general loop, against _shape, also at the clamps and on NaN and inf."""
+    al = WeightedPinvAllocator.for_vehicle(load_vehicle("minerva"))
+    al.kt_fwd = al.kt_rev = coeffs
+    fast = _shape_fn(coeffs)
+    rng = random.Random(2)
+    js = [0.0, -0.0, 1.0, -1.0, 1.0 + 1e-16, math.nan, math.inf, -math.inf, 5e-324, 1e300]
+    js += [rng.uniform(-3, 3) for _ in range(2000)]
+    for j in js:
+        assert struct.pack("<d", fast(j)) == struct.pack("<d", al._shape(True, j)), j
