@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -193,33 +194,31 @@ class WeightedPinvAllocator:
 
 
 def _shape_fn(c: tuple[float, ...]) -> Callable[[float], float]:
-    """:meth:`WeightedPinvAllocator._shape` for one direction as one closure: the clamps as conditionals
-    (``min``/``max`` of two floats pick the same one) and _poly's Horner loop, unrolled for the cubic fits
-    (the same operations from ``0.0 * j`` on)."""
+    """:meth:`WeightedPinvAllocator._shape` for one direction as one call (a partial, so the allocator still
+    pickles): the clamps as conditionals (``min``/``max`` of two floats pick the same one) and _poly's Horner
+    loop, unrolled for the cubic fits (the same operations from ``0.0 * j`` on)."""
     rev = tuple(reversed(c))
-    lo_j, hi_j, floor, ceil = -J_MAX, J_MAX, SHAPE_FLOOR, SHAPE_CEIL
     if len(rev) == 4:
-        a3, a2, a1, a0 = rev
+        return partial(_shape_cubic, *rev)
+    return partial(_shape_any, rev)
 
-        def shape(j: float) -> float:
-            j = j if j < hi_j else hi_j
-            j = j if j > lo_j else lo_j
-            y = (((0.0 * j + a3) * j + a2) * j + a1) * j + a0
-            y = y if y < ceil else ceil
-            return y if y > floor else floor
 
-        return shape
+def _shape_cubic(a3: float, a2: float, a1: float, a0: float, j: float) -> float:
+    j = j if j < J_MAX else J_MAX
+    j = j if j > -J_MAX else -J_MAX
+    y = (((0.0 * j + a3) * j + a2) * j + a1) * j + a0
+    y = y if y < SHAPE_CEIL else SHAPE_CEIL
+    return y if y > SHAPE_FLOOR else SHAPE_FLOOR
 
-    def shape_any(j: float) -> float:
-        j = j if j < hi_j else hi_j
-        j = j if j > lo_j else lo_j
-        y = 0.0
-        for a in rev:
-            y = y * j + a
-        y = y if y < ceil else ceil
-        return y if y > floor else floor
 
-    return shape_any
+def _shape_any(rev: tuple[float, ...], j: float) -> float:
+    j = j if j < J_MAX else J_MAX
+    j = j if j > -J_MAX else -J_MAX
+    y = 0.0
+    for a in rev:
+        y = y * j + a
+    y = y if y < SHAPE_CEIL else SHAPE_CEIL
+    return y if y > SHAPE_FLOOR else SHAPE_FLOOR
 
 
 def _finite4(tau: tuple[float, float, float, float] | list[float]) -> list[float]:

@@ -255,7 +255,10 @@ class EkfObserver:
         qdt = self._qdt.get(dt)
         if qdt is None:
             qdt = self._qdt[dt] = self.q * dt
-        p[_DIAG] += qdt
+        if p.flags.c_contiguous:  # always, as built; a strided view of the diagonal beats fancy indexing
+            p.reshape(-1)[:: N_STATE + 1] += qdt
+        else:
+            p[_DIAG] += qdt
 
     def _sigmas(self, i: int, innovation: float, std: float) -> float:
         """An innovation of state ``i`` in standard deviations of its prediction (beyond ``gate_sigma``: gated)."""
