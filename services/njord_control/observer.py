@@ -366,20 +366,26 @@ class EkfObserver:
         sensors and those outside the gate; the sensors that failed the gate, and those off the tighter
         gate a dropped sensor must pass to come back."""
         assert self.health is not None
+        x, p = self.x, self.p  # _correct updates both in place
+        assert x is not None and p is not None
         stds = self._stds()
         gated: set[str] = set()
         off: set[str] = set()
+        clear, gate = self.health.clear_sigma, self.gate_sigma
         for f, (sensor, i, _, _) in FIELDS.items():
             if not (fresh[f] and good[f]):
                 continue
-            y = self._innovation(sens, f)
-            z = self._sigmas(i, y, stds[f])
-            if z > self.health.clear_sigma:
+            y = getattr(sens, f).value - float(x[i])  # _innovation and _sigmas, inlined
+            if i == IPSI:
+                y = wrap_angle(y)
+            std = stds[f]
+            z = abs(y) / math.sqrt(float(p[i, i]) + std * std)
+            if z > clear:
                 off.add(sensor)
-            if z > self.gate_sigma:
+            if z > gate:
                 gated.add(sensor)
             elif sensor not in dropped:
-                self._correct(i, y, stds[f])
+                self._correct(i, y, std)
         return gated, off
 
     def _refuse(self, since_t: float, dropped: set[str]) -> None:
