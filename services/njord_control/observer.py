@@ -427,7 +427,9 @@ class EkfObserver:
             if not (fresh[fs[0]] or (len(fs) > 1 and fresh[fs[1]])):
                 continue
             if good[fs[0]] and (len(fs) == 1 or good[fs[1]]):
-                health.sample(sensor, sens.t_s, tuple(float(getattr(sens, f).value) for f in fs))
+                v0 = float(getattr(sens, fs[0]).value)
+                values = (v0,) if len(fs) == 1 else (v0, float(getattr(sens, fs[1]).value))
+                health.sample(sensor, sens.t_s, values)
                 sampled.append(sensor)
             else:
                 health.interrupt(sensor)
@@ -437,7 +439,11 @@ class EkfObserver:
         x, p = self.x, self.p
         assert x is not None and p is not None
         last_t, max_age = self.last_t, self.max_age_s
-        fresh = sum(good[c] and t - last_t.get(c, -math.inf) <= max_age for c in CORE) / len(CORE)
+        n_fresh = 0  # sum() of the bools, without a generator
+        for c in CORE:
+            if good[c] and t - last_t.get(c, -math.inf) <= max_age:
+                n_fresh += 1
+        fresh = n_fresh / len(CORE)
         xl = x.tolist()
         return NavState(
             north=xl[IN],
