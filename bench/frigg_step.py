@@ -99,10 +99,16 @@ def load_inputs(log: str) -> tuple[dict[int, list[tuple[str, Message]]], list[Cl
     return by_step, clocks
 
 
-def replay(scenario: str, log: str, parts: bool = False) -> tuple[list[list[Any]], dict[str, float], int]:
-    """Step a fresh FriggService through the recorded run: the captured outputs per step, CPU seconds
-    (``step`` and, with ``parts``, the sub-parts) and the number of steps."""
-    by_step, clocks = load_inputs(log)
+def replay(
+    scenario: str,
+    log: str,
+    parts: bool = False,
+    loaded: tuple[dict[int, list[tuple[str, Message]]], list[Clock]] | None = None,
+) -> tuple[list[list[Any]], dict[str, float], int]:
+    """Step a fresh FriggService through the recorded run (``loaded``: its :func:`load_inputs`, read once
+    for several replays): the captured outputs per step, CPU seconds (``step`` and, with ``parts``, the
+    sub-parts) and the number of steps."""
+    by_step, clocks = loaded if loaded is not None else load_inputs(log)
     summary = Path(log).with_name("summary.json")
     seed = json.loads(summary.read_text())["seed"] if summary.exists() else None
     sc = load_scenario(scenario, seed=seed)
@@ -195,8 +201,9 @@ def main() -> int:
         scenario, log = spec.split("=", 1)
         name = Path(scenario).stem
         best: dict[str, float] | None = None
+        loaded = load_inputs(log)
         for _ in range(a.repeat):
-            stream, cpu, n = replay(scenario, log, a.parts)
+            stream, cpu, n = replay(scenario, log, a.parts, loaded)
             if best is None or cpu["step"] < best["step"]:
                 best = cpu
         assert best is not None

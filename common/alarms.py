@@ -33,6 +33,9 @@ class AlarmLatch:
 
     def update(self, now: dict[str, str]) -> list[AlarmChange]:
         """``now`` maps the codes active this step to their current message."""
+        if not now and not self.active:  # nothing raised, nothing to clear: most steps of most services
+            self.active = {}
+            return []
         out = [AlarmChange(AlarmEdge.CLEARED, c, m) for c, m in self.active.items() if c not in now]
         out += [AlarmChange(AlarmEdge.RAISED, c, m) for c, m in now.items() if c not in self.active]
         self.active = dict(now)

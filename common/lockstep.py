@@ -28,13 +28,16 @@ class Inbox:
         #: the distinct messages of one (name, step), for inputs with several samples per step (a sonar and a
         #: camera detection in one step): the announcer's ``published`` lists the topic once per sample
         self._distinct: dict[str, dict[int, list[Any]]] = {}
-        self._cond = threading.Condition()
+        #: the condition's own lock, taken directly where nothing waits (``get`` runs several times a step:
+        #: the condition's Python-level ``__enter__`` was most of its cost)
+        self._lock = threading.RLock()
+        self._cond = threading.Condition(self._lock)
         #: the input names each blocked :meth:`wait_all` is waiting for: a put of another name wakes nobody
         #: (a woken waiter costs a thread switch and the GIL; a step gets many samples it does not wait for)
         self._waiting: list[frozenset[str]] = []
 
     def put(self, name: str, step: int, msg: Any) -> None:
-        with self._cond:
+        with self._lock:
             d = self._by_name.setdefault(name, OrderedDict())
             d[step] = (msg, time.monotonic())
             d.move_to_end(step)
@@ -50,17 +53,17 @@ class Inbox:
 
     def count(self, name: str, step: int) -> int:
         """How many distinct messages of ``name`` stamped ``step`` arrived."""
-        with self._cond:
+        with self._lock:
             return len(self._distinct.get(name, {}).get(step, ()))
 
     def get(self, name: str, step: int) -> Any | None:
-        with self._cond:
+        with self._lock:
             got = self._by_name.get(name, {}).get(step)
             return None if got is None else got[0]
 
     def latest(self, name: str) -> tuple[int, Any] | None:
         """The message with the highest step seen for ``name``."""
-        with self._cond:
+        with self._lock:
             d = self._by_name.get(name)
             if not d:
                 return None

@@ -23,7 +23,7 @@ import os
 import tempfile
 import threading
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -33,6 +33,9 @@ from common.scenario import DeleteOperation, GoalChange, MappingOperation, Sampl
 from services.frigg_autonomy.mission import Operation
 from services.frigg_autonomy.reactive import CableTension
 from services.frigg_autonomy.tracking import TargetEstimate
+
+if TYPE_CHECKING:
+    from services.frigg_autonomy.supervisor import Supervisor
 
 JOURNAL_VERSION = 1
 JOURNAL_FILE = "mission-journal.json"
@@ -164,18 +167,17 @@ def _cable_tension(reactive: object | None) -> CableTension | None:
     return None
 
 
-def progress_of(sup: object, reactive: object | None) -> dict[str, Any]:
+def progress_of(sup: Supervisor, reactive: object | None) -> dict[str, Any]:
     """The mission's progress in the Supervisor ``sup`` (and the reactive layer's breadcrumbs) as plain
     data, the fields of :class:`MissionJournal` but the identity, step and time. Cheap, so the service can
-    build it every step and write the journal only when it changed."""
-    from services.frigg_autonomy.supervisor import Supervisor
-
-    assert isinstance(sup, Supervisor)
+    build it every step and write the journal only when it changed (it runs every step: no import, no
+    scan of the scenario's events while none is left)."""
     rec, local = sup.record, sup.local
     act = sup.action
     left = sup.scenario_events
     est = sup.tracker.estimate
     ct = _cable_tension(reactive)
+    done, deleted = local.done, local.deleted
     return {
         "state": rec.state,
         "end_state": rec.end_state,
@@ -211,16 +213,22 @@ def progress_of(sup: object, reactive: object | None) -> dict[str, Any]:
                 "kind": r.kind,
                 "spec": r.spec,
                 "progress": r.progress,
-                "done": r.name in local.done,
-                "deleted": r.index in local.deleted,
+                "done": r.name in done,
+                "deleted": r.index in deleted,
             }
             for r in local.records
         ],
         "obstacles": [(o.north, o.east, o.depth, o.diameter, o.id) for o in local.obstacles],
-        "events_left": [i for i, e in enumerate(_mission_events(sup)) if any(e is x for x in left)],
+        "events_left": _events_left(sup, left) if left else [],
         "breadcrumbs": [tuple(c) for c in ct.crumbs] if ct is not None else [],
         "last_crumb_t": ct._last_crumb_t if ct is not None else None,
     }
+
+
+def _events_left(sup: Supervisor, left: list[Any]) -> list[int]:
+    """The indices of the scenario's mission events still in ``left`` (by identity, as restore finds them)."""
+    ids = {id(e) for e in left}  # every one alive in both lists: ids are as good as ``is``
+    return [i for i, e in enumerate(_mission_events(sup)) if id(e) in ids]
 
 
 def journal_of(identity: JournalIdentity, k: int, t: float, progress: dict[str, Any]) -> MissionJournal:
@@ -232,7 +240,7 @@ def journal_of(identity: JournalIdentity, k: int, t: float, progress: dict[str, 
     return MissionJournal.model_validate({"identity": identity, "step": max(0, k), "t_s": max(0.0, t), **data})
 
 
-def snapshot(sup: object, reactive: object | None, identity: JournalIdentity, k: int, t: float) -> MissionJournal:
+def snapshot(sup: Supervisor, reactive: object | None, identity: JournalIdentity, k: int, t: float) -> MissionJournal:
     """The journal of the Supervisor ``sup`` (and the reactive layer's breadcrumbs) at step ``k``."""
     return journal_of(identity, k, t, progress_of(sup, reactive))
 

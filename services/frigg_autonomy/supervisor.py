@@ -517,14 +517,15 @@ class Frigg:
         cmd, events = self.sup.step(x, detections)
         if self.reactive is None:
             return cmd, events
+        a = self.sup.active_action  # once for both (Supervisor.leg_start, .uses_path_planning)
         ri = ReactiveInputs(
             x.t,
             x.nav,
             x.obstacle,
             tension_alarm,
             cmd,
-            self.sup.leg_start,
-            self.sup.uses_path_planning,
+            a.leg_start if a is not None else None,
+            a is not None and a.uses_path_planning,
             feed_age_s=x.feed_age_s,
             feed_peer_lost=x.feed_peer_lost,
         )

@@ -25,7 +25,7 @@ def command_target(cmd: Command) -> Vec3:
 
 
 def all_finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))  # the generator's equal, without a Python frame per value
 
 
 def heading_to(frm: Vec3, to: Vec3, current: float, freeze_m: float) -> float:
