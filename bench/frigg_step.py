@@ -24,7 +24,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import pickle
+import subprocess
 import sys
 import tempfile
 import time
@@ -104,10 +106,13 @@ def replay(
     log: str,
     parts: bool = False,
     loaded: tuple[dict[int, list[tuple[str, Message]]], list[Clock]] | None = None,
+    callgrind: str = "",
 ) -> tuple[list[list[Any]], dict[str, float], int]:
     """Step a fresh FriggService through the recorded run (``loaded``: its :func:`load_inputs`, read once
     for several replays): the captured outputs per step, CPU seconds (``step`` and, with ``parts``, the
-    sub-parts) and the number of steps."""
+    sub-parts) and the number of steps. ``callgrind`` "on" (under valgrind --tool=callgrind
+    --instr-atstart=no): instructions are counted over the steps' loop only, nothing captured; "dry": the
+    same loop without the steps (its cost, to subtract)."""
     by_step, clocks = loaded if loaded is not None else load_inputs(log)
     summary = Path(log).with_name("summary.json")
     seed = json.loads(summary.read_text())["seed"] if summary.exists() else None
@@ -131,6 +136,8 @@ def replay(
         out = Outbox(sent.append)
         stream: list[list[Any]] = []
         fed = -1
+        if callgrind:
+            subprocess.run(["callgrind_control", "-i", "on", str(os.getpid())], check=True, capture_output=True)
         for clock in clocks:
             k = clock.step
             for s in range(fed + 1, k + 1):
@@ -142,11 +149,18 @@ def replay(
             inbox.put("clock", k, clock)
             cap.items, sent[:], out.published = [], [], []
             x = StepInputs(k, clock, inbox, inputs)
+            if callgrind:
+                if callgrind == "on":
+                    svc.step(x, out)
+                continue
             t0 = time.process_time()
             svc.step(x, out)
             cpu["step"] += time.process_time() - t0
             msgs = [(type(m).__name__, repr(m.model_dump()), encode(m)) for m in sent]
             stream.append([k, msgs, list(out.published), cap.items])
+        if callgrind:
+            subprocess.run(["callgrind_control", "-i", "off", str(os.getpid())], check=True, capture_output=True)
+            cpu["step"] = 1.0
         return stream, dict(cpu), len(clocks)
 
 
@@ -188,6 +202,11 @@ def main() -> int:
     ap.add_argument("--save", help="pickle the captured output stream here")
     ap.add_argument("--check", help="compare the captured output stream with this pickle")
     ap.add_argument("--parts", action="store_true", help="also time the sub-parts of the step")
+    ap.add_argument(
+        "--callgrind",
+        choices=("on", "dry"),
+        help="under valgrind --tool=callgrind --instr-atstart=no: count the steps' loop only (dry: without them)",
+    )
     ap.add_argument("--repeat", type=int, default=1, help="replays per run (the best CPU figure is printed)")
     a = ap.parse_args()
     runs = a.run or DEFAULT_RUNS
@@ -203,7 +222,7 @@ def main() -> int:
         best: dict[str, float] | None = None
         loaded = load_inputs(log)
         for _ in range(a.repeat):
-            stream, cpu, n = replay(scenario, log, a.parts, loaded)
+            stream, cpu, n = replay(scenario, log, a.parts, loaded, a.callgrind or "")
             if best is None or cpu["step"] < best["step"]:
                 best = cpu
         assert best is not None

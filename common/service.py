@@ -105,8 +105,11 @@ class StepInputs:
         self.k, self.clock, self._inbox, self._inputs = k, clock, inbox, inputs
 
     def get(self, name: str) -> Any | None:
-        msg, _ = self.get_with_age(name)
-        return msg
+        """:meth:`get_with_age`'s message (inlined: services call it several times a step)."""
+        if self.clock.lockstep:
+            return self._inbox.get(name, self.k + self._inputs[name].offset)
+        got = self._inbox.latest(name)
+        return None if got is None else got[1]
 
     def get_with_age(self, name: str) -> tuple[Any | None, int]:
         """The message and its age in steps behind step k (in lockstep: the step it must be, age ``-offset``)."""

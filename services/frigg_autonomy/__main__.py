@@ -297,22 +297,26 @@ class FriggService(Service):
 
     def _status(self, k: int, t: float, nav: NavEstimate | None, cmd: Any) -> MissionStatus:
         sup = self.sup
-        pos = (nav.north, nav.east, nav.depth) if nav is not None else (0.0, 0.0, 0.0)
+        rec = sup.record  # what Supervisor.state, .plan_names, ... forward to: read once, every step
+        if nav is not None:
+            north, east, depth = nav.north, nav.east, nav.depth
+        else:
+            north = east = depth = 0.0
         return MissionStatus(
             step=k,
             t_s=t,
-            state=sup.state,  # type: ignore[arg-type]
+            state=rec.state,
             action=cmd.action if cmd is not None and cmd.layer == "reactive" else sup.action_name,
             layer=cmd.layer if cmd else "none",
-            plan=sup.plan_names,
-            plan_index=sup.plan_index,
-            north=pos[0],
-            east=pos[1],
-            depth=pos[2],
-            end_state=sup.end_state,  # type: ignore[arg-type]
-            reason=sup.reason,
+            plan=rec.plan_names,
+            plan_index=rec.plan_index,
+            north=north,
+            east=east,
+            depth=depth,
+            end_state=rec.end_state,
+            reason=rec.reason,
             behaviour=cmd.behaviour if cmd is not None else "",
-            replans=sup.replans,
+            replans=rec.replans,
         )
 
     def _ask_njord_manual(self) -> None:

@@ -502,6 +502,8 @@ class LocalOps:
         return [r for r in self.records if r.index not in self.deleted and r.name not in self.done]
 
     def take_events(self) -> list[LocalEvent]:
+        if not self.events:  # most steps
+            return []
         ev = list(self.events)
         self.events.clear()  # in place: the actions hold this list
         return ev

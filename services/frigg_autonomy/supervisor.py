@@ -299,6 +299,8 @@ class Supervisor:
     def _scenario_events(self, x: Inputs) -> None:
         """Apply the mission-layer scenario events due now: Verdandi's trigger rule (common.events), with
         the navigation estimate as the position (Frigg never sees the truth)."""
+        if not self.scenario_events:  # all applied (or none): nothing due, every step of most missions
+            return
         left = []
         pos = (x.nav.north, x.nav.east, x.nav.depth) if x.nav is not None else None
         for e in self.scenario_events:
