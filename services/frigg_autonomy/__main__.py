@@ -255,7 +255,7 @@ class FriggService(Service):
         be redone) wait until it is on disk, else let the writer thread catch up."""
         if self.store is None:
             return
-        milestone = any(e.kind in MILESTONES for e in events)
+        milestone = bool(events) and any(e.kind in MILESTONES for e in events)
         error: Exception | None = None
         try:
             self.store.save(self.identity, k, t, progress_of(self.sup, self.frigg.reactive), wait=milestone)
@@ -290,8 +290,9 @@ class FriggService(Service):
             else:
                 dets = [d for s in sorted(self.detections) for d in self.detections[s]]
                 self.detections.clear()
-            for s in [s for s in self.detections if s < k - 10]:
-                del self.detections[s]
+            if self.detections:  # none kept (most steps): nothing to forget
+                for s in [s for s in self.detections if s < k - 10]:
+                    del self.detections[s]
             reqs, self.goal_requests = self.goal_requests, []
         return dets, reqs
 

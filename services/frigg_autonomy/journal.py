@@ -195,7 +195,7 @@ def progress_of(sup: Supervisor, reactive: object | None) -> dict[str, Any]:
         "operation_done": sup.operation_done,
         "depth_cap": sup.depth_cap,
         "end": tuple(sup.end),
-        "goal_changes": [dict(g) for g in sup.goal_changes],
+        "goal_changes": [dict(g) for g in sup.goal_changes] if sup.goal_changes else [],
         "target": {
             "north": est.north,
             "east": est.east,
@@ -220,7 +220,7 @@ def progress_of(sup: Supervisor, reactive: object | None) -> dict[str, Any]:
         ],
         "obstacles": [(o.north, o.east, o.depth, o.diameter, o.id) for o in local.obstacles],
         "events_left": _events_left(sup, left) if left else [],
-        "breadcrumbs": [tuple(c) for c in ct.crumbs] if ct is not None else [],
+        "breadcrumbs": list(map(tuple, ct.crumbs)) if ct is not None else [],
         "last_crumb_t": ct._last_crumb_t if ct is not None else None,
     }
 

@@ -152,7 +152,8 @@ class Supervisor:
 
     @property
     def action_name(self) -> str:
-        if self.record.ended or self.action is None:
+        rec = self.record
+        if rec.ended or rec.action is None:
             return "StationKeeping"
         return self.active_action.name  # type: ignore[union-attr]
 
@@ -168,7 +169,7 @@ class Supervisor:
     @property
     def active_action(self) -> Action | None:
         """The action driving now: the local one under Operation while there is one, else the global one."""
-        a = self.action
+        a = self.record.action  # Supervisor.action, one property less (several times a step)
         if isinstance(a, Operation) and self.local.action is not None:
             return self.local.action
         return a
@@ -266,7 +267,8 @@ class Supervisor:
             if not ok:
                 return self.hold_command(x)
         self._scenario_events(x)
-        self._detections(x, detections)
+        if detections:  # most steps have none: _detections would do nothing
+            self._detections(x, detections)
         if x.battery is not None and x.battery.low != self.battery_low:
             self.battery_low = x.battery.low
             if x.battery.low:
@@ -275,7 +277,8 @@ class Supervisor:
                 self.local.set_battery(True)
         if self.sensor_wait and not self._sensors_back(x):
             return self.hold_command(x)
-        self._handle_triggers(x)
+        if self.replanning.pending:  # none queued (most steps): nothing to record or replan on
+            self._handle_triggers(x)
         if self.record.state != "running":
             return self.hold_command(x)
         self._concurrent(x)
@@ -546,9 +549,10 @@ class Frigg:
         out = self.execute(cmd, reaction) if self.execute is not None else cmd
         if self.sup.state in ("completed", "failed") and out is not None and out.layer == "deliberative":
             out = self.sup.hold_command(x)
-        act = self.sup.active_action
-        if out is not None and out.layer == "reactive" and self.last_t is not None and act is not None:
-            act.pause(x.t - self.last_t)  # the overridden action is not acting: its clock stops, whatever it is
+        if out is not None and out.layer == "reactive" and self.last_t is not None:
+            act = self.sup.active_action  # looked up only when a reactive command overrides it
+            if act is not None:
+                act.pause(x.t - self.last_t)  # the overridden action is not acting: its clock stops, whatever it is
         self.last_t = x.t
         return out, events
 
