@@ -95,3 +95,14 @@ def test_toggle_raises_and_clears_one_alarm_and_leaves_the_others():
     assert edges("peer_lost/njord", "still gone") == []
     assert edges("peer_lost/njord", "") == [(AlarmEdge.CLEARED, "peer_lost/njord")]
     assert list(latch.active) == ["sensors_lost"] and latch.toggle("peer_lost/njord", "") == []
+
+
+def test_quiet_steps_then_an_alarm_is_still_one_raised_edge():
+    """The empty fast path (nothing active, nothing now) keeps no state that hides a later edge."""
+    latch = AlarmLatch()
+    assert all(latch.update({}) == [] for _ in range(5)) and latch.active == {}
+    now = {"feed_lost/vslam": "silent"}
+    assert [(e.edge, e.code) for e in latch.update(now)] == [(AlarmEdge.RAISED, "feed_lost/vslam")]
+    now.clear()  # the latch keeps its own copy
+    assert latch.active == {"feed_lost/vslam": "silent"}
+    assert [e.edge for e in latch.update({})] == [AlarmEdge.CLEARED] and latch.update({}) == []
