@@ -46,6 +46,8 @@ from common.service import Outbox, StepInputs  # noqa: E402
 from rov.recorder import read_log  # noqa: E402
 from services.frigg_autonomy.__main__ import FriggService  # noqa: E402
 
+#: the sub-parts ``--parts`` times (the indented ones are inside Frigg.step)
+PARTS = ("Frigg.step", "  Supervisor.step", "  ReactiveLayer.update", "FriggService._journal", "FriggService._status")
 DEFAULT_RUNS = [
     f"{ROOT}/scenarios/transit_demo.yaml=/tmp/frigg_bench/transit_demo/mission.mcap",
     f"{ROOT}/scenarios/thesis_7_4_1_full_mission.yaml=/tmp/frigg_bench/thesis_7_4_1_full_mission/mission.mcap",
@@ -177,11 +179,11 @@ def _time_parts(svc: FriggService, cpu: dict[str, float]) -> None:
 
         return wrapper
 
-    svc.frigg.step = timed("frigg.step", svc.frigg.step)  # type: ignore[method-assign]
-    svc.sup.step = timed("  supervisor.step", svc.sup.step)  # type: ignore[method-assign]
-    svc.frigg.reactive.update = timed("  reactive.update", svc.frigg.reactive.update)  # type: ignore[union-attr]
-    svc._journal = timed("_journal", svc._journal)  # type: ignore[method-assign]
-    svc._status = timed("_status", svc._status)  # type: ignore[method-assign]
+    svc.frigg.step = timed(PARTS[0], svc.frigg.step)  # type: ignore[method-assign]
+    svc.sup.step = timed(PARTS[1], svc.sup.step)  # type: ignore[method-assign]
+    svc.frigg.reactive.update = timed(PARTS[2], svc.frigg.reactive.update)  # type: ignore[union-attr]
+    svc._journal = timed(PARTS[3], svc._journal)  # type: ignore[method-assign]
+    svc._status = timed(PARTS[4], svc._status)  # type: ignore[method-assign]
 
 
 def first_difference(a: list[list[Any]], b: list[list[Any]]) -> str:
@@ -228,9 +230,9 @@ def main() -> int:
         assert best is not None
         result[name] = stream
         print(f"{name}: {n} steps, {best['step'] / n * 1e6:.1f} us CPU per step")
-        for part, s in best.items():
-            if part != "step":
-                print(f"  {part:<20} {s / n * 1e6:8.1f} us")
+        for part in PARTS:
+            if part in best:
+                print(f"  {part:<22} {best[part] / n * 1e6:8.1f} us")
         if a.check:
             if name not in saved:
                 print(f"  {name}: not in {a.check}")

@@ -173,7 +173,7 @@ def progress_of(sup: Supervisor, reactive: object | None) -> dict[str, Any]:
     build it every step and write the journal only when it changed (it runs every step: no import, no
     scan of the scenario's events while none is left)."""
     rec, local = sup.record, sup.local
-    act = sup.action
+    act = rec.action  # Supervisor.action
     left = sup.scenario_events
     est = sup.tracker.estimate
     ct = _cable_tension(reactive)

@@ -560,6 +560,8 @@ class Frigg:
         """The reactive layer's alarms that were raised or cleared this step, as alarm events."""
         alarms: Callable[[], dict[str, tuple[str, str]]] | None = getattr(self.reactive, "alarms", None)
         now = alarms() if alarms is not None else {}
+        if not now and not self.alarms.active:  # none raised, none to clear: most steps
+            return []
         out = []
         for ch in self.alarms.update({k: m for k, (m, _) in now.items()}):
             raised = ch.edge is AlarmEdge.RAISED

@@ -44,11 +44,12 @@ def _sanitise(x: ReactiveInputs, events: list[ReactiveEvent]) -> ReactiveInputs:
     if not math.isfinite(x.t):
         raise ValueError(f"ReactiveInputs.t must be a finite time in seconds, got {x.t!r}")
     changes: dict[str, object] = {}
+    fin = math.isfinite  # all_finite's test, inlined: this runs every step
     n = x.nav
-    if n is not None and not all_finite(n.north, n.east, n.depth, n.heading):
+    if n is not None and not (fin(n.north) and fin(n.east) and fin(n.depth) and fin(n.heading)):
         changes["nav"] = None
     d = x.deliberative
-    if d is not None and not all_finite(d.north, d.east, d.depth, d.heading):
+    if d is not None and not (fin(d.north) and fin(d.east) and fin(d.depth) and fin(d.heading)):
         changes["deliberative"] = None
     if x.leg_start is not None and (len(x.leg_start) != 3 or not all_finite(*x.leg_start)):
         changes["leg_start"] = None
