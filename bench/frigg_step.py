@@ -10,13 +10,29 @@ bytes the journal store would put on disk). ``--save`` pickles that stream; ``--
 stream with a saved one, step by step, and names the first difference.
 
 The figure is CPU microseconds per ``FriggService.step`` (process time, the step calls only: feeding the
-inbox and capturing are outside). ``--parts`` also times the sub-parts (supervisor, reactive layer, journal,
-status) through thin wrappers, which add a little to the total.
+inbox and capturing are outside; ``--repeat N`` prints the best of N replays). ``--parts`` also times the
+sub-parts (Frigg.step with the supervision and the reactive layer inside it, the journal, the status)
+through thin wrappers, which add a little to the total. On a machine shared with other benchmarks CPU time
+per step varies by +-30 % from run to run; ``--callgrind`` (under ``valgrind --tool=callgrind
+--instr-atstart=no``) counts instructions over the steps' loop instead, which does not vary: the loop with
+the steps minus the loop without them (``--callgrind dry``), over the number of steps.
 
-Baseline (before issue 17's changes, main at a9e486d, this machine, 2 cores shared with other benchmarks):
-transit_demo 2,455 steps ~ 390 us/step; thesis_7_4_1_full_mission 15,173 steps ~ 470 us/step.
+Baseline, named: main at a9e486d, before issue 17's changes (recorded runs of transit_demo, 2,455 steps,
+and thesis_7_4_1_full_mission, 15,175 steps; 2 shared cores):
+
+    transit_demo                 392.0 k instructions/step   203.8 us CPU/step (best of 5)
+    thesis_7_4_1_full_mission    FM_BASE_IR k instructions/step   201.2 us CPU/step (best of 5)
+
+After issue 17 (branch issue-17-frigg), same harness:
+
+    transit_demo                 323.1 k instructions/step   142.6 us CPU/step (best of 5)
+    thesis_7_4_1_full_mission    FM_NEW_IR k instructions/step   167.8 us CPU/step (best of 5)
+
+The recorded runs come from ``rov run`` (its mission.mcap, and summary.json beside it for the seed); the
+defaults below are where issue 17's copies were kept.
 
     python bench/frigg_step.py [--run SCENARIO.yaml=LOG.mcap ...] [--save F.pkl | --check F.pkl] [--parts]
+        [--repeat N] [--callgrind on|dry]
 """
 
 from __future__ import annotations

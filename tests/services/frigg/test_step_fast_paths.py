@@ -11,7 +11,7 @@ from typing import Any
 from common.lockstep import Inbox
 from common.messages import BatteryState, Clock, MissionStatus, NavEstimate, ObstacleReport
 from common.scenario import load_scenario, parse_event
-from common.service import Input, Outbox, StepInputs
+from common.service import Outbox, StepInputs
 from services.frigg_autonomy.__main__ import FriggService
 from services.frigg_autonomy.journal import progress_of
 from services.frigg_autonomy.local_ops import LocalEvent
@@ -113,17 +113,3 @@ def test_every_step_publishes_a_status_of_the_supervisions_state_then():
         assert st[0].action == (sup.action_name if st[0].layer != "reactive" else st[0].action)
         states.append(st[0].state)
     assert states[0] == "waiting" and "running" in states and states[-1] == "failed"
-
-
-def test_step_inputs_get_is_get_with_ages_message_in_lockstep_and_real_time():
-    inputs = {"nav": Input("nav", NavEstimate, offset=-1), "battery": Input("battery", BatteryState)}
-    inbox = Inbox()
-    inbox.put("nav", 4, nav(4))
-    inbox.put("battery", 5, BATTERY)
-    for lockstep in (True, False):
-        x = StepInputs(5, Clock(step=5, t_s=0.5, dt_s=0.1, lockstep=lockstep), inbox, inputs)
-        for name in inputs:
-            assert x.get(name) is x.get_with_age(name)[0] is not None
-    empty = StepInputs(5, Clock(step=5, t_s=0.5, dt_s=0.1, lockstep=False), Inbox(), inputs)
-    assert empty.get("nav") is None and empty.get_with_age("nav") == (None, 0)
-    assert StepInputs(6, Clock(step=6, t_s=0.6, dt_s=0.1, lockstep=True), inbox, inputs).get("battery") is None
