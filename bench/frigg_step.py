@@ -20,13 +20,13 @@ the steps minus the loop without them (``--callgrind dry``), over the number of 
 Baseline, named: main at a9e486d, before issue 17's changes (recorded runs of transit_demo, 2,455 steps,
 and thesis_7_4_1_full_mission, 15,175 steps; 2 shared cores):
 
-    transit_demo                 392.0 k instructions/step   203.8 us CPU/step (best of 5)
-    thesis_7_4_1_full_mission    FM_BASE_IR k instructions/step   201.2 us CPU/step (best of 5)
+    transit_demo                 392.0 k instructions/step   155.1 us CPU/step (best of 10)
+    thesis_7_4_1_full_mission    469.7 k instructions/step   201.2 us CPU/step (best of 10)
 
 After issue 17 (branch issue-17-frigg), same harness:
 
-    transit_demo                 323.1 k instructions/step   142.6 us CPU/step (best of 5)
-    thesis_7_4_1_full_mission    FM_NEW_IR k instructions/step   167.8 us CPU/step (best of 5)
+    transit_demo                 323.1 k instructions/step   131.8 us CPU/step (best of 10)
+    thesis_7_4_1_full_mission    395.9 k instructions/step   154.9 us CPU/step (best of 10)
 
 The recorded runs come from ``rov run`` (its mission.mcap, and summary.json beside it for the seed); the
 defaults below are where issue 17's copies were kept.
