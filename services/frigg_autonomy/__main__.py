@@ -255,7 +255,7 @@ class FriggService(Service):
         be redone) wait until it is on disk, else let the writer thread catch up."""
         if self.store is None:
             return
-        milestone = any(e.kind in MILESTONES for e in events)
+        milestone = bool(events) and any(e.kind in MILESTONES for e in events)
         error: Exception | None = None
         try:
             self.store.save(self.identity, k, t, progress_of(self.sup, self.frigg.reactive), wait=milestone)
@@ -290,29 +290,34 @@ class FriggService(Service):
             else:
                 dets = [d for s in sorted(self.detections) for d in self.detections[s]]
                 self.detections.clear()
-            for s in [s for s in self.detections if s < k - 10]:
-                del self.detections[s]
+            if self.detections:  # none kept (most steps): nothing to forget
+                for s in [s for s in self.detections if s < k - 10]:
+                    del self.detections[s]
             reqs, self.goal_requests = self.goal_requests, []
         return dets, reqs
 
     def _status(self, k: int, t: float, nav: NavEstimate | None, cmd: Any) -> MissionStatus:
         sup = self.sup
-        pos = (nav.north, nav.east, nav.depth) if nav is not None else (0.0, 0.0, 0.0)
+        rec = sup.record  # what Supervisor.state, .plan_names, ... forward to: read once, every step
+        if nav is not None:
+            north, east, depth = nav.north, nav.east, nav.depth
+        else:
+            north = east = depth = 0.0
         return MissionStatus(
             step=k,
             t_s=t,
-            state=sup.state,  # type: ignore[arg-type]
+            state=rec.state,
             action=cmd.action if cmd is not None and cmd.layer == "reactive" else sup.action_name,
             layer=cmd.layer if cmd else "none",
-            plan=sup.plan_names,
-            plan_index=sup.plan_index,
-            north=pos[0],
-            east=pos[1],
-            depth=pos[2],
-            end_state=sup.end_state,  # type: ignore[arg-type]
-            reason=sup.reason,
+            plan=rec.plan_names,
+            plan_index=rec.plan_index,
+            north=north,
+            east=east,
+            depth=depth,
+            end_state=rec.end_state,
+            reason=rec.reason,
             behaviour=cmd.behaviour if cmd is not None else "",
-            replans=sup.replans,
+            replans=rec.replans,
         )
 
     def _ask_njord_manual(self) -> None:

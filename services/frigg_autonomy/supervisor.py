@@ -152,7 +152,8 @@ class Supervisor:
 
     @property
     def action_name(self) -> str:
-        if self.record.ended or self.action is None:
+        rec = self.record
+        if rec.ended or rec.action is None:
             return "StationKeeping"
         return self.active_action.name  # type: ignore[union-attr]
 
@@ -168,7 +169,7 @@ class Supervisor:
     @property
     def active_action(self) -> Action | None:
         """The action driving now: the local one under Operation while there is one, else the global one."""
-        a = self.action
+        a = self.record.action  # Supervisor.action, one property less (several times a step)
         if isinstance(a, Operation) and self.local.action is not None:
             return self.local.action
         return a
@@ -266,7 +267,8 @@ class Supervisor:
             if not ok:
                 return self.hold_command(x)
         self._scenario_events(x)
-        self._detections(x, detections)
+        if detections:  # most steps have none: _detections would do nothing
+            self._detections(x, detections)
         if x.battery is not None and x.battery.low != self.battery_low:
             self.battery_low = x.battery.low
             if x.battery.low:
@@ -275,7 +277,8 @@ class Supervisor:
                 self.local.set_battery(True)
         if self.sensor_wait and not self._sensors_back(x):
             return self.hold_command(x)
-        self._handle_triggers(x)
+        if self.replanning.pending:  # none queued (most steps): nothing to record or replan on
+            self._handle_triggers(x)
         if self.record.state != "running":
             return self.hold_command(x)
         self._concurrent(x)
@@ -299,6 +302,8 @@ class Supervisor:
     def _scenario_events(self, x: Inputs) -> None:
         """Apply the mission-layer scenario events due now: Verdandi's trigger rule (common.events), with
         the navigation estimate as the position (Frigg never sees the truth)."""
+        if not self.scenario_events:  # all applied (or none): nothing due, every step of most missions
+            return
         left = []
         pos = (x.nav.north, x.nav.east, x.nav.depth) if x.nav is not None else None
         for e in self.scenario_events:
@@ -517,14 +522,15 @@ class Frigg:
         cmd, events = self.sup.step(x, detections)
         if self.reactive is None:
             return cmd, events
+        a = self.sup.active_action  # once for both (Supervisor.leg_start, .uses_path_planning)
         ri = ReactiveInputs(
             x.t,
             x.nav,
             x.obstacle,
             tension_alarm,
             cmd,
-            self.sup.leg_start,
-            self.sup.uses_path_planning,
+            a.leg_start if a is not None else None,
+            a is not None and a.uses_path_planning,
             feed_age_s=x.feed_age_s,
             feed_peer_lost=x.feed_peer_lost,
         )
@@ -543,9 +549,10 @@ class Frigg:
         out = self.execute(cmd, reaction) if self.execute is not None else cmd
         if self.sup.state in ("completed", "failed") and out is not None and out.layer == "deliberative":
             out = self.sup.hold_command(x)
-        act = self.sup.active_action
-        if out is not None and out.layer == "reactive" and self.last_t is not None and act is not None:
-            act.pause(x.t - self.last_t)  # the overridden action is not acting: its clock stops, whatever it is
+        if out is not None and out.layer == "reactive" and self.last_t is not None:
+            act = self.sup.active_action  # looked up only when a reactive command overrides it
+            if act is not None:
+                act.pause(x.t - self.last_t)  # the overridden action is not acting: its clock stops, whatever it is
         self.last_t = x.t
         return out, events
 
@@ -553,6 +560,8 @@ class Frigg:
         """The reactive layer's alarms that were raised or cleared this step, as alarm events."""
         alarms: Callable[[], dict[str, tuple[str, str]]] | None = getattr(self.reactive, "alarms", None)
         now = alarms() if alarms is not None else {}
+        if not now and not self.alarms.active:  # none raised, none to clear: most steps
+            return []
         out = []
         for ch in self.alarms.update({k: m for k, (m, _) in now.items()}):
             raised = ch.edge is AlarmEdge.RAISED
