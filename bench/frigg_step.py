@@ -28,8 +28,8 @@ After issue 17 (branch issue-17-frigg), same harness:
     transit_demo                 323.1 k instructions/step   131.8 us CPU/step (best of 10)
     thesis_7_4_1_full_mission    395.9 k instructions/step   154.9 us CPU/step (best of 10)
 
-The recorded runs come from ``rov run`` (its mission.mcap, and summary.json beside it for the seed); the
-defaults below are where issue 17's copies were kept.
+The recorded runs come from ``rov run`` (its mission.mcap, and summary.json beside it for the seed); by
+default bench/recorded.py records them once and keeps them in its cache.
 
     python bench/frigg_step.py [--run SCENARIO.yaml=LOG.mcap ...] [--save F.pkl | --check F.pkl] [--parts]
         [--repeat N] [--callgrind on|dry]
@@ -64,10 +64,15 @@ from services.frigg_autonomy.__main__ import FriggService  # noqa: E402
 
 #: the sub-parts ``--parts`` times (the indented ones are inside Frigg.step)
 PARTS = ("Frigg.step", "  Supervisor.step", "  ReactiveLayer.update", "FriggService._journal", "FriggService._status")
-DEFAULT_RUNS = [
-    f"{ROOT}/scenarios/transit_demo.yaml=/tmp/frigg_bench/transit_demo/mission.mcap",
-    f"{ROOT}/scenarios/thesis_7_4_1_full_mission.yaml=/tmp/frigg_bench/thesis_7_4_1_full_mission/mission.mcap",
-]
+#: the runs replayed by default: their logs are bench/recorded.py's (each recorded once, then cached)
+DEFAULT_SCENARIOS = ("transit_demo", "thesis_7_4_1_full_mission")
+
+
+def default_runs() -> list[str]:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from recorded import recorded_log
+
+    return [f"{ROOT}/scenarios/{name}.yaml={recorded_log(name)}" for name in DEFAULT_SCENARIOS]
 
 
 class Capture(logging.Handler):
@@ -227,7 +232,7 @@ def main() -> int:
     )
     ap.add_argument("--repeat", type=int, default=1, help="replays per run (the best CPU figure is printed)")
     a = ap.parse_args()
-    runs = a.run or DEFAULT_RUNS
+    runs = a.run or default_runs()
     saved: dict[str, list[list[Any]]] = {}
     if a.check:
         with open(a.check, "rb") as f:

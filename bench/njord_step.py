@@ -46,7 +46,6 @@ from services.njord_control.observer import ObserverNoise  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 #: The commit before issue 17's Njord work (main at the branch point).
 BASELINE = "a9e486d"
-LOG = Path("/tmp/prof_run/mission.mcap")
 STREAMS = Path(tempfile.gettempdir()) / "njord_bench_streams.pkl"
 
 #: One step of a stream: sensors, the setpoint in force, and the mode requests / joystick commands before it.
@@ -322,12 +321,18 @@ def main() -> int:
     ap.add_argument("--no-baseline", action="store_true", help="time the current code only")
     ap.add_argument("--repeat", type=int, default=2, help="replays per stream and round, the fastest counts")
     ap.add_argument("--rounds", type=int, default=3, help="rounds, current and baseline alternating")
-    ap.add_argument("--log", type=Path, default=LOG)
+    ap.add_argument("--log", type=Path, help="a transit_demo mission.mcap (default: bench/recorded.py's, made once)")
     ap.add_argument("--streams", type=Path, default=STREAMS, help="stream cache (built when missing)")
     ap.add_argument("--worker", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--record", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
-    streams = build_streams(a.log, a.streams)
+    log = a.log
+    if log is None and not a.streams.exists():
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from recorded import recorded_log
+
+        log = recorded_log("transit_demo")
+    streams = build_streams(log or Path("/nonexistent"), a.streams)
     if a.worker:
         worker(streams, a.repeat, a.worker, a.record)
         return 0

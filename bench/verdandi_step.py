@@ -46,7 +46,6 @@ from common.service import Outbox  # noqa: E402
 #: main before issue 17's Verdandi work: the baseline the figures compare with
 BASE = "a9e486d"
 PACKAGE = "services.verdandi_sim"
-LOG = Path("/tmp/prof_run/mission.mcap")
 SCENARIOS = ("transit_demo", "thesis_7_4_1_full_mission", "paper_III_B_obstacle_avoidance", "stress")
 
 
@@ -237,10 +236,20 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per variant (the best is reported)")
     ap.add_argument("--base", default=BASE, help="the baseline commit")
-    ap.add_argument("--log", type=Path, default=LOG, help="a recorded run (MCAP) whose thruster commands to replay")
+    ap.add_argument(
+        "--log",
+        type=Path,
+        help="a recorded run (MCAP) whose thruster commands to replay (default: "
+        "bench/recorded.py's transit_demo, made once)",
+    )
     ap.add_argument("--scenario", action="append", choices=SCENARIOS, help="default: all")
     ap.add_argument("--parts", action="store_true", help="also time dynamics, contacts, sensors, outputs, publish")
     a = ap.parse_args()
+    if a.log is None:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from recorded import recorded_log
+
+        a.log = recorded_log("transit_demo")
     with tempfile.TemporaryDirectory() as tmp:
         base = baseline_package(a.base, Path(tmp))
         ok = True
