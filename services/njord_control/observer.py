@@ -260,11 +260,6 @@ class EkfObserver:
         else:
             p[_DIAG] += qdt
 
-    def _sigmas(self, i: int, innovation: float, std: float) -> float:
-        """An innovation of state ``i`` in standard deviations of its prediction (beyond ``gate_sigma``: gated)."""
-        assert self.p is not None
-        return abs(innovation) / math.sqrt(float(self.p[i, i]) + std * std)
-
     def _predict_to(self, t_s: float, tau: tuple[float, float, float, float], dt: float) -> None:
         """Predict over the time since the last sensors, in steps of at most ``dt``. In lockstep that is one
         step of exactly ``dt``; in real time a late or missed message must not make the dead-reckoning run
@@ -375,7 +370,7 @@ class EkfObserver:
         for f, (sensor, i, _, _) in FIELDS.items():
             if not (fresh[f] and good[f]):
                 continue
-            y = getattr(sens, f).value - float(x[i])  # _innovation and _sigmas, inlined
+            y = getattr(sens, f).value - float(x[i])  # _innovation, and the gate test, inlined
             if i == IPSI:
                 y = wrap_angle(y)
             std = stds[f]
