@@ -12,6 +12,7 @@ import argparse
 import json
 import logging
 import os
+import queue
 import signal
 import sys
 import threading
@@ -435,12 +436,7 @@ class Node:
         self.log.info("ready: liveliness token %s", ALIVE.format(vehicle=self.vehicle, service=self.service))
 
     def install_signal_handlers(self) -> None:
-        def handler(signum: int, _frame: object) -> None:
-            self.log.info("signal %d: stopping", signum)
-            self.stop.set()
-
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
+        stop_on_signals(self.stop, self.log)
 
     def wait(self) -> None:
         """Block the main thread until a signal (or a worker) sets ``stop``."""
@@ -514,6 +510,28 @@ def watch_parent(stop: threading.Event, log: logging.Logger, env: str = PARENT_P
 
     threading.Thread(target=poll, name="parent-watch", daemon=True).start()
     return True
+
+
+def stop_on_signals(stop: threading.Event, log: logging.Logger) -> None:
+    """SIGINT and SIGTERM set ``stop``, from a thread of their own. A Python handler runs between two bytecodes
+    of the main thread, which may be inside ``stop.set()`` or ``stop.wait()`` holding the event's lock: a
+    handler that set the event itself deadlocked the process on a second signal (seen: the kernel's SIGTERM
+    on the runner's death arriving twice, issue 17's CI). The handler only puts the signal on a SimpleQueue,
+    whose put is reentrant; the relay thread logs it and sets the event."""
+    signals: queue.SimpleQueue[int] = queue.SimpleQueue()
+
+    def relay() -> None:
+        while True:
+            signum = signals.get()
+            log.info("signal %d: stopping", signum)
+            stop.set()
+
+    def handler(signum: int, _frame: object) -> None:
+        signals.put(signum)
+
+    threading.Thread(target=relay, name="signals", daemon=True).start()
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
 
 
 def run_service(node: Node, worker: Callable[[], None] | None = None) -> int:

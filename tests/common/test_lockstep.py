@@ -71,3 +71,30 @@ def test_a_waiter_is_woken_by_what_it_waits_for_not_by_other_inputs():
     t.join(2.0)
     assert done == [[]] and time.monotonic() - t0 < 1.0
     assert ib._waiting == []  # nobody registered once it returned
+
+
+def test_a_signal_while_the_stop_event_is_locked_neither_blocks_nor_is_lost() -> None:
+    """A handler runs between two bytecodes of the main thread, which may hold the stop event's lock (inside its
+    set or wait): the old handler set the event itself and deadlocked on a second SIGTERM. Here the lock is
+    held while the handler runs; it must return at once, and the stop must follow once the lock is free."""
+    import logging
+    import signal
+
+    from common.session import stop_on_signals
+
+    saved = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    stop = threading.Event()
+    try:
+        stop_on_signals(stop, logging.getLogger("test"))
+        handler = signal.getsignal(signal.SIGTERM)
+        assert callable(handler)
+        with stop._cond:  # what the main thread holds inside Event.set / Event.wait
+            t = threading.Thread(target=handler, args=(signal.SIGTERM, None), daemon=True)
+            t.start()
+            t.join(1.0)
+            assert not t.is_alive(), "the handler blocked on the stop event's lock"
+            assert not stop.is_set()
+        assert stop.wait(2.0), "the signal was lost"
+    finally:
+        signal.signal(signal.SIGINT, saved[0])
+        signal.signal(signal.SIGTERM, saved[1])
