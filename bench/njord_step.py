@@ -157,16 +157,21 @@ def _synthetic(scenario: str, vehicle: str | None, seconds: float) -> Stream:
         if k == round(121 / dt):  # a skipped step (elapsed 2 dt)
             sim.advance(rpm)
             continue
-        for kind, a in acts:
-            if kind == "mode":
-                ctl.request_mode(a)
-            else:
-                ctl.set_manual(a, sens.t_s)
+        _apply(ctl, acts, sens.t_s)
         out = ctl.step(sens, sp)
         stream.steps.append((sens, sp, acts))
         last_sens, rpm = sens, tuple(out.rpm)
         sim.advance(rpm)
     return stream
+
+
+def _apply(ctl: Any, acts: list[Any], t_s: float) -> None:
+    """The operator's actions of one step (mode requests, manual commands), as Njord's service applies them."""
+    for kind, a in acts:
+        if kind == "mode":
+            ctl.request_mode(a)
+        else:
+            ctl.set_manual(a, t_s)
 
 
 def build_streams(log: Path, path: Path) -> dict[str, Stream]:
@@ -213,11 +218,7 @@ def replay(stream: Stream, record: bool) -> tuple[float, list[Any]]:
     total = 0.0
     for sens, sp, acts in stream.steps:
         t0 = clock()
-        for kind, a in acts:
-            if kind == "mode":
-                ctl.request_mode(a)
-            else:
-                ctl.set_manual(a, sens.t_s)
+        _apply(ctl, acts, sens.t_s)
         out = ctl.step(sens, sp)
         total += clock() - t0
         if record:
