@@ -134,7 +134,7 @@ def test_vehicle_marker_moves_on_the_map(page, station):
     while time.monotonic() < deadline and math.dist((n0, e0), marker(page)) < 1.0:
         time.sleep(0.2)
     assert math.dist((n0, e0), marker(page)) >= 1.0, "the marker did not move 1 m"
-    assert page.get_attribute("#track", "points").count(",") >= 3  # the track is drawn
+    assert page.eval_on_selector("#track", "l => l.points.numberOfItems") >= 3  # the track is drawn
     assert page.locator("#layer-static circle.safety").count() == 1  # the scenario's obstacle, with its circle
     for s in ("verdandi", "njord", "frigg", "vslam"):
         assert "ok" in page.get_attribute(f"#svc-{s}", "class")

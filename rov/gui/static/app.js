@@ -5,6 +5,7 @@ import { Gauge } from "./gauges.js";
 const $ = (id) => document.getElementById(id);
 const SERVICES = ["verdandi", "njord", "frigg", "vslam"];
 const ROUTINE = new Set(["published"]); // the services' publish counts at the end
+const LOG_ROWS = 3000; // the event log keeps its newest rows
 const KEYS = {
   w: ["surge", 1], arrowup: ["surge", 1], s: ["surge", -1], arrowdown: ["surge", -1],
   e: ["sway", 1], q: ["sway", -1], d: ["yaw_rate", 1], arrowright: ["yaw_rate", 1],
@@ -15,6 +16,7 @@ const SPEED = { surge: 0.3, sway: 0.2, heave: 0.2, yaw_rate: 0.2 };
 const ui = {
   ws: null, client: null, origin: { north: 0, east: 0 }, commands: true, replay: false,
   state: null, manualHeld: false, keys: new Set(), waypoints: [], proposal: null, events: [], mapSet: false,
+  pendingEvents: [], renderQueued: false, clearLog: false,
   endDepth: 0, replans: 0, manualVersion: 0,
 };
 window.ui = ui; // for the tests and the console
@@ -87,15 +89,51 @@ function setPill(e, cls, text) {
 
 function fmt(v, d = 1) { return v === null || v === undefined ? "–" : Number(v).toFixed(d); }
 
+// A state message updates the model at once (the latest state, the events, the track: all incremental, so none
+// may be skipped) and asks for one render before the next paint. Messages that arrive while the page is busy
+// (a loaded machine, a hidden tab) fold into that one render instead of each re-laying-out the page.
 function onState(st) {
   ui.state = st;
   if (st.epoch !== ui.epoch) { // a replay seeked: the server sends the log afresh
     ui.epoch = st.epoch;
-    $("event-log").replaceChildren();
-    $("replans").querySelector("tbody").replaceChildren();
     ui.events = [];
+    ui.pendingEvents = [];
+    ui.clearLog = true;
   }
   if (st.map) setMap(st.map);
+  map.addTrack(st.track);
+  for (const ev of st.events) {
+    ui.events.push(ev);
+    ui.pendingEvents.push(ev);
+  }
+  if (ui.pendingEvents.length > LOG_ROWS) ui.pendingEvents.splice(0, ui.pendingEvents.length - LOG_ROWS);
+  const holder = st.manual && st.manual.holder;
+  if (ui.manualHeld && holder !== ui.client && st.manual.version > ui.manualVersion) { // newer than our take
+    ui.manualHeld = false;
+    result("mode-result", false, `manual control lost: ${st.manual.last_release || "released"}`);
+  }
+  if (st.replay) ui.replayInfo = st.replay;
+  const g = st.gauges; // values and histories every message: a sparkline has a point per state
+  gauges.depth.set(g.depth);
+  gauges.altitude.set(g.altitude, g.altitude !== null && g.altitude < 0.5);
+  gauges.heading.set(g.heading_deg);
+  gauges.speed.set(g.speed);
+  gauges.battery.set(g.battery_soc === null ? null : 100 * g.battery_soc, g.battery_low);
+  gauges.tether.opts.line = g.tether_threshold_n;
+  gauges.tether.set(g.tether_n, g.tether_alarm);
+  gauges.quality.set(st.njord ? st.njord.quality : null, st.njord && st.njord.quality < 0.5);
+  gauges.posstd.set(st.njord ? st.njord.pos_std_m : null);
+  if (!ui.renderQueued) {
+    ui.renderQueued = true;
+    requestAnimationFrame(render);
+  }
+}
+
+function setText(e, text) { if (e.textContent !== text) e.textContent = text; }
+
+function render() {
+  ui.renderQueued = false;
+  const st = ui.state;
   // status bar
   const sv = $("services");
   if (!sv.childElementCount) {
@@ -114,15 +152,15 @@ function onState(st) {
       p.title = alive === undefined ? "no token seen" : alive ? "liveliness token present" : "token lost";
     }
   }
-  $("sim-time").textContent = fmt(st.sim.t_s, 1);
-  $("sim-step").textContent = st.sim.step ?? "–";
+  setText($("sim-time"), fmt(st.sim.t_s, 1));
+  setText($("sim-step"), String(st.sim.step ?? "–"));
   const ms = st.mission;
-  $("mission-state").textContent = ms ? ms.state + (ms.end_state ? ` (${ms.end_state})` : "") : "–";
-  $("njord-mode").textContent = st.njord ? st.njord.mode : "–";
+  setText($("mission-state"), ms ? ms.state + (ms.end_state ? ` (${ms.end_state})` : "") : "–");
+  setText($("njord-mode"), st.njord ? st.njord.mode : "–");
   const al = $("njord-alarm");
   const alarmText = st.njord && (st.njord.alarm || (st.njord.saturated ? "thrust saturated" : ""));
   al.classList.toggle("hidden", !alarmText);
-  al.textContent = alarmText || "";
+  setText(al, alarmText || "");
   if (st.replay) setPill($("link"), "warn", st.replay.playing ? `replay ▶ ${st.replay.speed}×` : "replay paused");
   else if (st.sim.final) setPill($("link"), "warn", `run over: ${st.sim.reason}`);
   else if (st.link.stale) setPill($("link"), "bad", st.link.age_s === null ? "no data" : `STALE ${fmt(st.link.age_s, 1)} s`);
@@ -130,20 +168,16 @@ function onState(st) {
   const mi = $("manual-indicator");
   const holder = st.manual && st.manual.holder;
   mi.classList.toggle("hidden", !holder);
-  mi.textContent = holder === ui.client ? "MANUAL: you drive" : holder ? "MANUAL: another page drives" : "";
-  if (ui.manualHeld && holder !== ui.client && st.manual.version > ui.manualVersion) { // newer than our take
-    ui.manualHeld = false;
-    result("mode-result", false, `manual control lost: ${st.manual.last_release || "released"}`);
-  }
+  setText(mi, holder === ui.client ? "MANUAL: you drive" : holder ? "MANUAL: another page drives" : "");
   for (const b of document.querySelectorAll("#mode-buttons button")) {
     b.classList.toggle("active", !!st.njord && b.dataset.mode === st.njord.mode);
   }
   // plan
   if (ms) {
-    $("plan-action").textContent = ms.action;
-    $("plan-layer").textContent = ms.layer;
-    $("plan-behaviour").textContent = ms.behaviour || "–";
-    $("plan-replans").textContent = ms.replans;
+    setText($("plan-action"), ms.action);
+    setText($("plan-layer"), ms.layer);
+    setText($("plan-behaviour"), ms.behaviour || "–");
+    setText($("plan-replans"), String(ms.replans));
     const ol = $("plan-steps");
     const key = ms.plan.join("|") + "#" + ms.plan_index;
     if (ol.dataset.key !== key) {
@@ -157,19 +191,9 @@ function onState(st) {
       });
     }
   }
-  // gauges
-  const g = st.gauges;
-  gauges.depth.set(g.depth);
-  gauges.altitude.set(g.altitude, g.altitude !== null && g.altitude < 0.5);
-  gauges.heading.set(g.heading_deg);
-  gauges.speed.set(g.speed);
-  gauges.battery.set(g.battery_soc === null ? null : 100 * g.battery_soc, g.battery_low);
-  gauges.tether.opts.line = g.tether_threshold_n;
-  gauges.tether.set(g.tether_n, g.tether_alarm);
-  gauges.quality.set(st.njord ? st.njord.quality : null, st.njord && st.njord.quality < 0.5);
-  gauges.posstd.set(st.njord ? st.njord.pos_std_m : null);
+  for (const g of Object.values(gauges)) if (g.dirty) g.draw();
   map.update(st);
-  for (const ev of st.events) addEvent(ev);
+  addEvents();
   if (st.replay) onReplay(st.replay);
 }
 
@@ -181,8 +205,27 @@ function eventClass(ev) { // "k-<kind>" (not the bare kind: "alarm" is also the 
   return "";
 }
 
-function addEvent(ev) {
-  ui.events.push(ev);
+// the events since the last render, appended in one go: the log's scroll position is read once, before any
+// write (reading it after each appended row forced a layout per event)
+function addEvents() {
+  const log = $("event-log");
+  if (ui.clearLog) {
+    ui.clearLog = false;
+    log.replaceChildren();
+    $("replans").querySelector("tbody").replaceChildren();
+  }
+  if (!ui.pendingEvents.length) return;
+  const atBottom = log.scrollTop + log.clientHeight >= log.scrollHeight - 20;
+  const rows = document.createDocumentFragment();
+  for (const ev of ui.pendingEvents) rows.appendChild(eventRow(ev));
+  ui.pendingEvents = [];
+  log.appendChild(rows);
+  for (let n = log.childElementCount - LOG_ROWS; n > 0; n--) log.removeChild(log.firstChild);
+  if (atBottom) log.scrollTop = log.scrollHeight;
+  $("log-count").textContent = `${ui.events.length} events`;
+}
+
+function eventRow(ev) {
   if (ev.kind === "plan") addReplan(ev);
   if (ev.kind === "plan" && ev.data && ev.data.layer === "path") { // an A* path: "(n,e) (n,e) ..." absolute
     const pts = [...(ev.message || "").matchAll(/\((-?[\d.]+),\s*(-?[\d.]+)\)/g)]
@@ -192,7 +235,6 @@ function addEvent(ev) {
   if (ev.source === "frigg" && ev.kind === "goal_request" && ev.data && ev.data.request === "end" && ui.pendingEnd) {
     map.setEnd(ui.pendingEnd);
   }
-  const log = $("event-log");
   const row = document.createElement("div");
   row.className = `ev ${eventClass(ev)}`;
   row.dataset.kind = ev.kind;
@@ -207,11 +249,7 @@ function addEvent(ev) {
   row.children[1].textContent = ev.source;
   row.children[2].textContent = ev.kind;
   row.children[3].textContent = (ev.message || "") + extra;
-  const atBottom = log.scrollTop + log.clientHeight >= log.scrollHeight - 20;
-  log.appendChild(row);
-  while (log.childElementCount > 3000) log.removeChild(log.firstChild);
-  if (atBottom) log.scrollTop = log.scrollHeight;
-  $("log-count").textContent = `${ui.events.length} events`;
+  return row;
 }
 
 function addReplan(ev) {

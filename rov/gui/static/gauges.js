@@ -1,11 +1,28 @@
 // Gauges: a value and a sparkline of its recent history (canvas 2D, no library).
 const HISTORY = 300; // samples (about 30 s at 10 Hz)
 
+// Canvas sizes come from a ResizeObserver, never from clientWidth inside draw(): reading layout right after
+// the page wrote text forces a synchronous layout of the whole page (the event log included), once per gauge
+// per state. That was half the page's CPU, and on a loaded machine it starved the page's own timers.
+const sizes = new ResizeObserver((entries) => {
+  for (const e of entries) {
+    const g = e.target.gauge;
+    const box = e.contentBoxSize && e.contentBoxSize[0];
+    g.w = Math.round(box ? box.inlineSize : e.contentRect.width) || 150;
+    g.h = Math.round(box ? box.blockSize : e.contentRect.height) || 26;
+    g.sized = false;
+    g.draw();
+  }
+});
+
 export class Gauge {
   constructor(parent, id, name, unit, digits, opts = {}) {
     this.digits = digits;
     this.opts = opts;
     this.hist = [];
+    this.w = 150;
+    this.h = 26;
+    this.sized = false; // the canvas's pixel size matches (w, h)
     this.root = document.createElement("div");
     this.root.className = "gauge";
     this.root.id = `gauge-${id}`;
@@ -13,24 +30,27 @@ export class Gauge {
     parent.appendChild(this.root);
     this.val = this.root.querySelector(".val");
     this.canvas = this.root.querySelector("canvas");
+    this.canvas.gauge = this;
+    sizes.observe(this.canvas);
   }
 
+  // a new value: text and history now, the sparkline when the page next paints (draw)
   set(v, alarm = false) {
     this.root.classList.toggle("alarm", !!alarm);
-    if (v === null || v === undefined) {
-      this.val.textContent = "–";
-      return;
-    }
-    this.val.textContent = v.toFixed(this.digits);
+    const text = v === null || v === undefined ? "–" : v.toFixed(this.digits);
+    if (this.val.textContent !== text) this.val.textContent = text;
+    if (text === "–") return;
     this.root.dataset.value = String(v);
     this.hist.push(v);
     if (this.hist.length > HISTORY) this.hist.shift();
-    this.draw();
+    this.dirty = true;
   }
 
   draw() {
-    const c = this.canvas, ctx = c.getContext("2d");
-    const w = (c.width = c.clientWidth || 150), h = (c.height = c.clientHeight || 26);
+    this.dirty = false;
+    const c = this.canvas, w = this.w, h = this.h;
+    if (!this.sized) { c.width = w; c.height = h; this.sized = true; } // a resize clears the canvas: only on change
+    const ctx = c.getContext("2d");
     ctx.clearRect(0, 0, w, h);
     if (this.hist.length < 2) return;
     let lo = this.opts.min ?? Math.min(...this.hist), hi = this.opts.max ?? Math.max(...this.hist);
@@ -51,6 +71,7 @@ export class Gauge {
       ctx.moveTo(0, y);
       ctx.lineTo(w, y);
       ctx.stroke();
+      ctx.setLineDash([]);
     }
   }
 }

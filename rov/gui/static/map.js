@@ -17,6 +17,7 @@ export class MapView {
     this.view = { cx: 0, cy: 0, w: 60 };
     this.follow = true;
     this.trackPts = [];
+    this.trackDrawn = 0; // how many of trackPts the polyline has
     this.extent = null; // [minx, miny, maxx, maxy] of the static map
     this.last = null; // latest vehicle position, [x, y]
     this.waypoints = [];
@@ -180,10 +181,22 @@ export class MapView {
     g.dataset.heading = deg(p.heading || 0).toFixed(1);
   }
 
+  // a state's track points (incremental: every message's, whether or not the page renders it)
+  addTrack(track) {
+    if (track.full) { this.trackPts = []; this.trackDrawn = 0; }
+    for (const [, n, e] of track.points) this.trackPts.push([e, -n]);
+  }
+
   update(st) {
-    if (st.track.full) this.trackPts = [];
-    for (const [, n, e] of st.track.points) this.trackPts.push([e, -n]);
-    document.getElementById("track").setAttribute("points", this.trackPts.map((p) => p.join(",")).join(" "));
+    // the polyline grows point by point: re-serialising up to 20,000 points into its attribute every state
+    // made the browser re-parse them all each time
+    const line = document.getElementById("track").points;
+    if (this.trackDrawn === 0 || this.trackDrawn > this.trackPts.length) { line.clear(); this.trackDrawn = 0; }
+    for (; this.trackDrawn < this.trackPts.length; this.trackDrawn++) {
+      const q = this.svg.createSVGPoint();
+      [q.x, q.y] = this.trackPts[this.trackDrawn];
+      line.appendItem(q);
+    }
     this.pose("vehicle-true", st.truth);
     this.pose("vehicle-est", st.nav);
     const sp = document.getElementById("setpoint");
