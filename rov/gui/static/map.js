@@ -191,7 +191,7 @@ export class MapView {
     // the polyline grows point by point: re-serialising up to 20,000 points into its attribute every state
     // made the browser re-parse them all each time
     const line = document.getElementById("track").points;
-    if (this.trackDrawn === 0 || this.trackDrawn > this.trackPts.length) { line.clear(); this.trackDrawn = 0; }
+    if (this.trackDrawn === 0) line.clear(); // a new track (addTrack resets the count on a full one)
     for (; this.trackDrawn < this.trackPts.length; this.trackDrawn++) {
       const q = this.svg.createSVGPoint();
       [q.x, q.y] = this.trackPts[this.trackDrawn];
