@@ -84,3 +84,34 @@ def decode_json(raw: bytes | bytearray | memoryview | None, model: type[M], topi
         return model.model_validate(obj, strict=True)
     except ValidationError as exc:
         raise _decode_error(topic, exc) from None
+
+
+def unpack_carried(topic: str, data: bytes | bytearray | memoryview) -> list[tuple[str, bytes]]:
+    """The parts a raw ack or tick carries (lockstep, issue 17), as (topic, payload) pairs, for observers
+    that keep raw samples (the operator station's bridge, tests): [] when it carries none or is not a
+    carrier, DecodeError when it does not parse or a part is not its publisher's topic. Each payload is
+    still a sample of its topic to decode and validate as such."""
+    from common.messages import CARRIERS, carried_topic_error
+
+    if topic.rpartition("/")[2] not in CARRIERS:
+        return []
+    try:
+        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types (RecursionError included)
+        raise DecodeError(topic, "", f"not valid msgpack ({type(exc).__name__})") from None
+    parts = obj.get("carried") if isinstance(obj, dict) else None
+    if not parts:
+        return []
+    if not isinstance(parts, list):
+        raise DecodeError(topic, "carried", "not a list")
+    out: list[tuple[str, bytes]] = []
+    for i, p in enumerate(parts):
+        t = p.get("topic") if isinstance(p, dict) else None
+        d = p.get("data") if isinstance(p, dict) else None
+        if not isinstance(t, str) or not isinstance(d, bytes):
+            raise DecodeError(topic, f"carried.{i}", "expected a map with a topic (str) and data (bytes)")
+        why = carried_topic_error(topic, t)
+        if why:
+            raise DecodeError(topic, f"carried.{i}.topic", why)
+        out.append((t, d))
+    return out

@@ -68,6 +68,50 @@ def key(model: type[Message], vehicle: str = DEFAULT_VEHICLE, service: str | Non
     return model.KEY.format(vehicle=vehicle, service=service or "")
 
 
+# ---------------------------------------------------------------- carried data (lockstep)
+
+#: the most messages one ack or tick carries (a step publishes a handful)
+MAX_CARRIED = 64
+#: the largest carried message (a plan's path is the biggest a service publishes: a few kB)
+MAX_PART_BYTES = 1 << 20
+#: topics (last key chunk) that carry others, so never carried themselves
+CARRIERS = ("ack", "clock")
+
+
+class Part(BaseModel):
+    """One message an ack or tick carries: its topic's concrete key and its encoded payload (issue 17).
+
+    In lockstep a service's step outputs travel inside its ack (Verdandi's inside its tick) instead of one
+    sample per topic: one put and one routed sample per service per step instead of four or five. Every
+    receiver hands each part to the same decode and validation path as a sample on that topic (the
+    runner's Node), and the recorder files it under its topic, so the log, the publish counts and every
+    check stay per topic. A carrier may hold only its own publisher's topics (:func:`carried_topic_error`)."""
+
+    model_config = ConfigDict(extra="forbid")
+    topic: str = Field(min_length=1, max_length=256)
+    data: bytes = Field(max_length=MAX_PART_BYTES)
+
+
+def carried_topic_error(carrier_topic: str, part_topic: str) -> str:
+    """Why ``part_topic`` may not ride in a sample on ``carrier_topic`` ("" if it may): a part must be a topic
+    of the same vehicle and service as its carrier (so the access rules on the carrier's key cover it, and
+    a service cannot speak on another's topic through its ack), and no carrier rides in another."""
+    head, _, _ = carrier_topic.rpartition("/")
+    p_head, _, p_last = part_topic.rpartition("/")
+    if p_head != head or not p_last or part_topic.count("/") != 3:
+        return f"carries {part_topic!r}, which is not a topic of {head or carrier_topic!r}"
+    if p_last in CARRIERS:
+        return f"carries {part_topic!r}, a carrier itself"
+    return ""
+
+
+def carrier_key(topic: str) -> str:
+    """The key whose samples carry ``topic``'s data in lockstep: Verdandi's tick for its topics, the
+    publishing service's ack for the others'."""
+    head, _, _ = topic.rpartition("/")
+    return f"{head}/clock" if head.rpartition("/")[2] == VERDANDI else f"{head}/ack"
+
+
 # ---------------------------------------------------------------- Verdandi (simulator)
 
 
@@ -125,6 +169,9 @@ class Clock(Message):
     decode_errors: int = Field(0, ge=0, description="payloads Verdandi rejected so far")
     published: list[str] = Field(
         default_factory=list, description="Verdandi topics (last key chunk) published for this step, before the tick"
+    )
+    carried: list[Part] = Field(
+        default_factory=list, max_length=MAX_CARRIED, description="lockstep: this step's data, carried by the tick"
     )
 
 
@@ -394,6 +441,9 @@ class Ack(Message):
         default_factory=list, description="topics (last key chunk) published for this step, before the ack"
     )
     decode_errors: int = Field(0, ge=0)
+    carried: list[Part] = Field(
+        default_factory=list, max_length=MAX_CARRIED, description="lockstep: this step's outputs, carried by the ack"
+    )
 
 
 #: Event kind of a service's last word: its publish counts per key expression (Node.report_published).

@@ -37,12 +37,13 @@ from common.lockstep import (
     TickVerdict,
     step_too_far,
 )
-from common.messages import LOCKSTEP_PEERS, PUBLISHED_EVENT, VERDANDI, Ack, Clock, Event, Message, key
+from common.messages import LOCKSTEP_PEERS, PUBLISHED_EVENT, VERDANDI, Ack, Clock, Event, Message, Part, key
 from common.service import AnyService, ClockOwner, Input, Outbox, Service, StepInputs, interface
 from common.session import (
     ALIVE,
     IDENTITY,
     Node,
+    Publisher,
     StartError,
     add_scenario_args,
     add_zenoh_args,
@@ -556,25 +557,33 @@ def _deliver(svc: Service | ClockOwner, inbox: Inbox, i: Input, watcher: Watcher
     return put
 
 
-def _publishers(node: Node, svc: Service | ClockOwner) -> dict[type[Message], Callable[[Message], None]]:
+def _publishers(node: Node, svc: Service | ClockOwner) -> dict[type[Message], Publisher[Any]]:
     return {o.model: node.publisher(o.model, service=o.service) for o in svc.OUTPUTS}
 
 
 class _Recording:
-    """An Outbox whose puts are also kept, so a step can be re-published exactly (a second
-    ``publish_step`` or ``step`` would consume random numbers and state: no longer deterministic)."""
+    """The step's Outbox. In lockstep (``carry``) its messages are packed for the step's ack or tick to carry
+    (issue 17: one sample per service per step, not one per topic); in real time each is put on its topic at
+    once, and kept, so a step can be re-published exactly (a second ``publish_step`` or ``step`` would
+    consume random numbers and state: no longer deterministic). A carried step is re-sent by re-putting its
+    carrier."""
 
     def __init__(self, node: Node, svc: Service | ClockOwner) -> None:
         self.pubs = _publishers(node, svc)
         self.sent: list[Message] = []
+        self.parts: list[Part] = []
+        self.carry = False
         self.out = Outbox(self._put)
 
     def _put(self, msg: Message) -> None:
-        self.pubs[type(msg)](msg)
-        self.sent.append(msg)
+        if self.carry:
+            self.parts.append(self.pubs[type(msg)].pack(msg))
+        else:
+            self.pubs[type(msg)](msg)
+            self.sent.append(msg)
 
-    def begin(self) -> None:
-        self.out.published, self.sent = [], []
+    def begin(self, carry: bool) -> None:
+        self.out.published, self.sent, self.parts, self.carry = [], [], [], carry
 
     def again(self, msgs: list[Message]) -> None:
         for m in msgs:
@@ -600,12 +609,13 @@ def _run_peer(node: Node, svc: Service, inbox: Inbox, inputs: dict[str, Input], 
 
     def handle(k: int, clock: Clock) -> None:
         watcher.before_step(clock)
-        rec.begin()
+        rec.begin(carry=clock.lockstep)
         try:
             svc.step(StepInputs(k, clock, inbox, inputs), rec.out)
         except Exception:  # a bug costs one step's output, never the service
             node.log.exception("step %d failed", k)
-        ack = Ack(service=svc.NAME, step=k, published=rec.out.published, decode_errors=node.total_decode_errors)
+        ack = Ack(service=svc.NAME, step=k, published=rec.out.published, decode_errors=node.total_decode_errors,
+                  carried=rec.parts)  # fmt: skip
         pub_ack(ack)
         watcher.own_ack(ack)
         done.append((list(rec.sent), ack))
@@ -657,14 +667,16 @@ class _ClockLoop:
         self._published: list[str] = []
         watcher.set_heartbeat(self.lockstep, None if self.lockstep else svc.dt / self.args.realtime)
 
-    def tick(self, k: int, t: float, final: bool = False, reason: str = "", published: list[str] | None = None) -> None:
+    def tick(self, k: int, t: float, final: bool = False, reason: str = "", published: list[str] | None = None,
+             carried: list[Part] | None = None) -> None:  # fmt: skip
         self.pub_clock(Clock(step=k, t_s=t, dt_s=self.svc.dt, lockstep=self.lockstep, final=final, reason=reason,
-                             decode_errors=self.node.total_decode_errors, published=published or []))  # fmt: skip
+                             decode_errors=self.node.total_decode_errors, published=published or [],
+                             carried=carried or []))  # fmt: skip
 
     def resend(self, k: int, t: float) -> None:
-        """Step k again, exactly: its data as first published, then its tick."""
+        """Step k again, exactly: its data as first published (or carried), then its tick."""
         self.rec.again(self.rec.sent)
-        self.tick(k, t, published=list(self._published))
+        self.tick(k, t, published=list(self._published), carried=self.rec.parts)
 
     def peers_up(self) -> bool:
         peers = (*LOCKSTEP_PEERS, *self.args.also_wait)
@@ -724,10 +736,10 @@ class _ClockLoop:
         while not node.stop.is_set():
             t0 = now()
             k, t = svc.step_index, svc.t
-            self.rec.begin()
+            self.rec.begin(carry=self.lockstep)
             svc.publish_step(self.rec.out)
             self._published = list(self.rec.out.published)
-            self.tick(k, t, published=self._published)
+            self.tick(k, t, published=self._published, carried=self.rec.parts)
             t1 = now()
             if self.lockstep:
                 reason = self.wait_peers(k, t)

@@ -21,14 +21,23 @@ from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from time import perf_counter
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 import zenoh
 
 from common.alarms import RAISED_WALL, AlarmEdge, EventHold
 from common.cli_types import timeout_or_forever
-from common.codec import DecodeError, decode, encode
-from common.messages import DEFAULT_VEHICLE, PUBLISHED_EVENT, Event, Message, key
+from common.codec import DecodeError, decode, encode, unpack_carried
+from common.messages import (
+    DEFAULT_VEHICLE,
+    PUBLISHED_EVENT,
+    Event,
+    Message,
+    Part,
+    carried_topic_error,
+    carrier_key,
+    key,
+)
 
 M = TypeVar("M", bound=Message)
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
@@ -236,6 +245,38 @@ class StepCosts:
         return out
 
 
+class Publisher(Generic[M]):
+    """One topic's put (``publisher(msg)``), and :meth:`pack` for a message an ack or tick carries instead.
+    Every put is counted per key (:meth:`Node.report_published`), and so is every part a put carries: the
+    recorder files a part under its topic, so its publish count must say it was sent (a re-sent carrier
+    counts its parts again, as a re-put sample would)."""
+
+    def __init__(self, node: Node, ke: str, pub: Any) -> None:
+        self.key, self._node, self._pub = ke, node, pub
+
+    def __call__(self, msg: M) -> None:
+        node, costs, clock = self._node, self._node.costs, perf_counter
+        t0 = clock()
+        data = encode(msg)
+        t1 = clock()
+        self._pub.put(data, attachment=node._zid_bytes)
+        costs.encode += t1 - t0
+        costs.put += clock() - t1
+        parts = getattr(msg, "carried", None)
+        with node._count_lock:
+            node.published[self.key] += 1
+            costs.samples_out += 1
+            for p in parts or ():
+                node.published[p.topic] += 1
+
+    def pack(self, msg: M) -> Part:
+        """``msg`` encoded for a carrier (not put, not yet counted: the carrier's put counts it)."""
+        t0 = perf_counter()
+        part = Part(topic=self.key, data=encode(msg))
+        self._node.costs.encode += perf_counter() - t0
+        return part
+
+
 class Node:
     """One service's zenoh session: typed publishers and subscribers, decode-error accounting,
     a liveliness token, and a clean stop on SIGINT/SIGTERM (the session is always closed, or the
@@ -255,6 +296,8 @@ class Node:
         self._token: Any = None
         self._identity: Any = None
         self._decl: list[Any] = []
+        #: concrete key -> the payload handlers of its subscriptions, for data carried by acks and ticks
+        self._routes: dict[str, list[Callable[[bytes, str, str | None], None]]] = {}
         self.install_signal_handlers()  # before anything a peer can see, e.g. our liveliness token
         watch_parent(self.stop, self.log)
         self.log.info("opening zenoh session (mode %s)", args.mode)
@@ -287,26 +330,13 @@ class Node:
     def key(self, model: type[Message], service: str | None = None) -> str:
         return key(model, self.vehicle, service)
 
-    def publisher(self, model: type[M], service: str | None = None) -> Callable[[M], None]:
+    def publisher(self, model: type[M], service: str | None = None) -> Publisher[M]:
         """A put function for ``model``'s topic. Congestion control BLOCK: in this system a lost
         command or tick is a bug, never an acceptable drop."""
         ke = self.key(model, service)
         pub = self.session.declare_publisher(ke, congestion_control=zenoh.CongestionControl.BLOCK)
         self._decl.append(pub)
-        published, lock, zid, costs, clock = self.published, self._count_lock, self._zid_bytes, self.costs, perf_counter
-
-        def put(msg: M) -> None:
-            t0 = clock()
-            data = encode(msg)
-            t1 = clock()
-            pub.put(data, attachment=zid)
-            costs.encode += t1 - t0
-            costs.put += clock() - t1
-            with lock:
-                published[ke] += 1
-                costs.samples_out += 1
-
-        return put
+        return Publisher(self, ke, pub)
 
     def subscribe(
         self,
@@ -322,38 +352,71 @@ class Node:
         (None when the publisher is not a runner service). The callback runs on a Python thread of zenoh's,
         not on its receiving thread (``handlers.Callback(indirect=False)``): a receiving thread waiting for the
         GIL on a loaded machine stopped a session's keep-alives long enough for the router to drop it (seen:
-        njord's token lost for 1 s at load 14, issue 17)."""
+        njord's token lost for 1 s at load 14, issue 17).
 
-        costs, clock = self.costs, perf_counter
+        A concrete key is also a route for carried data (:class:`common.messages.Part`): a part on this topic
+        inside an ack or tick this node receives takes the same path, decode, validation and callback, with
+        the carrier's source; so lockstep's one sample per service per step changes nothing downstream."""
+        ke = key_expr or self.key(
+            model, service if service is not None else ("*" if "{service}" in model.KEY else None)
+        )
+        on_payload = self._payload_handler(model, callback, with_source)
+        if "*" not in ke:
+            self._routes.setdefault(ke, []).append(on_payload)
 
         def on_sample(sample: zenoh.Sample) -> None:
+            on_payload(sample.payload.to_bytes(), str(sample.key_expr), source_of(sample))
+
+        self._decl.append(self.session.declare_subscriber(ke, on_sample))
+
+    def _payload_handler(
+        self, model: type[M], callback: Callable[..., None], with_source: bool
+    ) -> Callable[[bytes, str, str | None], None]:
+        costs, clock = self.costs, perf_counter
+
+        def on_payload(raw: bytes, topic: str, source: str | None) -> None:
             t0 = clock()
-            topic = str(sample.key_expr)
             try:
-                msg = decode(sample.payload.to_bytes(), model, topic)
+                msg = decode(raw, model, topic)
+                parts = getattr(msg, "carried", None)
+                if parts:
+                    self._check_carried(topic, parts)
             except DecodeError as exc:
-                self.decode_errors[topic] += 1
-                n = self.decode_errors[topic]
-                if n <= 5 or n % 100 == 0:
-                    self.log.warning("rejected payload #%d: %s", n, exc)
-                    self.event("decode_error", str(exc), topic=topic, count=n)
+                self._decode_error(topic, exc)
                 return
             t1 = clock()
+            if parts:  # the step's data first, then its carrier (as when each was a sample of its own)
+                for part in parts:
+                    for route in self._routes.get(part.topic, ()):
+                        route(part.data, part.topic, source)
+                msg.carried = []  # delivered: the carrier is kept (inboxes, re-sends) without them
+            t2 = clock()
             try:
                 if with_source:
-                    callback(msg, topic, source_of(sample))
+                    callback(msg, topic, source)
                 else:
                     callback(msg)
             except Exception:  # a handler bug must not kill zenoh's thread silently
                 self.log.exception("handler for %s failed", topic)
             costs.decode += t1 - t0
-            costs.callback += clock() - t1
+            costs.callback += clock() - t2
             costs.samples_in += 1
 
-        ke = key_expr or self.key(
-            model, service if service is not None else ("*" if "{service}" in model.KEY else None)
-        )
-        self._decl.append(self.session.declare_subscriber(ke, on_sample))
+        return on_payload
+
+    @staticmethod
+    def _check_carried(topic: str, parts: list[Any]) -> None:
+        for i, part in enumerate(parts):
+            why = carried_topic_error(topic, part.topic)
+            if why:
+                raise DecodeError(topic, f"carried.{i}.topic", why)
+
+    def _decode_error(self, topic: str, exc: DecodeError) -> None:
+        self.decode_errors[topic] += 1
+        n = self.decode_errors[topic]
+        if n <= 5 or n % 100 == 0:
+            self.log.warning("rejected payload #%d: %s", n, exc)
+            self.event("decode_error", str(exc), topic=topic, count=n)
 
     def watch_liveliness(self, key_expr: str, callback: Callable[[str, bool], None]) -> None:
         """``callback(key, alive)`` for every liveliness token matching ``key_expr``: those already declared
@@ -483,6 +546,26 @@ def source_of(sample: zenoh.Sample) -> str | None:
         return raw.decode("ascii") if 0 < len(raw) <= 64 else None
     except (UnicodeDecodeError, ValueError):
         return None
+
+
+def observe(session: zenoh.Session, topic: str, on_payload: Callable[[str, bytes], None]) -> list[zenoh.Subscriber]:
+    """An outside observer's subscription to one concrete topic in either mode: ``on_payload(topic, raw)`` for
+    each of its own samples (real time) and each part its publisher's ack or tick carries (lockstep, issue
+    17). A carrier that does not parse is skipped here: the services that consume it count it."""
+
+    def own(sample: zenoh.Sample) -> None:
+        on_payload(topic, sample.payload.to_bytes())
+
+    def carried(sample: zenoh.Sample) -> None:
+        try:
+            parts = unpack_carried(str(sample.key_expr), sample.payload.to_bytes())
+        except DecodeError:
+            return
+        for t, raw in parts:
+            if t == topic:
+                on_payload(t, raw)
+
+    return [session.declare_subscriber(topic, own), session.declare_subscriber(carrier_key(topic), carried)]
 
 
 def watch_parent(stop: threading.Event, log: logging.Logger, env: str = PARENT_PID_ENV) -> bool:

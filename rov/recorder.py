@@ -48,7 +48,7 @@ from mcap.records import DataEnd, Footer
 from mcap.writer import MCAP0_MAGIC, Writer
 from pydantic import ValidationError
 
-from common.messages import Message, model_for_key
+from common.messages import Message, carried_topic_error, model_for_key
 
 #: consumer(key, decoded message or None if it did not decode, monotonic receive time)
 Consumer = Callable[[str, Message | None, float], None]
@@ -443,28 +443,58 @@ class Recorder:
                         self._fail(exc)
                 continue
             got = self._decode(s)
-            seq += 1
-            if self.error is None:
-                try:
-                    self._write_message(s, got, seq)
-                    if self._derive is not None and got is not None:
-                        try:  # most samples give nothing: no list built for them
-                            out = self._derive.feed(s.key, s.log_time_ns, got[2])
-                            rows = [(c, sn, ns, to_json(m)) for c, sn, ns, m in out] if out else []
-                        except Exception:
-                            rows = self._derive_failed(s.key)
-                        if rows:
-                            self._write_derived(rows)
-                except Exception as exc:  # disk full, file too large, or a bug: loudly, never silently
-                    self._fail(exc)
-            else:
-                with self._cond:
-                    self.lost[s.key] += 1
-            if self._consumer is not None:
-                try:
-                    self._consumer(s.key, got[1] if got is not None else None, s.wall)
-                except Exception:  # a consumer bug must not stop the recording
-                    self.consumer_errors += 1
+            parts = _carried(s, got) if got is not None else []
+            if parts is None:
+                got = None  # a carrier with a part that is not its publisher's: kept raw, its parts not filed
+            for part in parts or ():
+                seq = self._record(part, self._decode(part), seq)
+            seq = self._record(s, got, seq)
+
+    def _record(self, s: Sample, got: tuple[type[Message], Message, Any] | None, seq: int) -> int:
+        """Write one sample, derive from it, feed it to the consumer; the next sequence number."""
+        seq += 1
+        if self.error is None:
+            try:
+                self._write_message(s, got, seq)
+                if self._derive is not None and got is not None:
+                    try:  # most samples give nothing: no list built for them
+                        out = self._derive.feed(s.key, s.log_time_ns, got[2])
+                        rows = [(c, sn, ns, to_json(m)) for c, sn, ns, m in out] if out else []
+                    except Exception:
+                        rows = self._derive_failed(s.key)
+                    if rows:
+                        self._write_derived(rows)
+            except Exception as exc:  # disk full, file too large, or a bug: loudly, never silently
+                self._fail(exc)
+        else:
+            with self._cond:
+                self.lost[s.key] += 1
+        if self._consumer is not None:
+            try:
+                self._consumer(s.key, got[1] if got is not None else None, s.wall)
+            except Exception:  # a consumer bug must not stop the recording
+                self.consumer_errors += 1
+        return seq
+
+
+def _carried(s: Sample, got: tuple[type[Message], Message, Any]) -> list[Sample] | None:
+    """The parts an ack or tick carries (lockstep, issue 17) as samples of their own topics, first; the carrier
+    is then written without them (each part is in the log once, under its topic). None if a part may not ride
+    in this carrier (common.messages.carried_topic_error): the carrier is then kept as it came."""
+    obj = got[2]
+    raw = obj.get("carried")
+    if not raw:
+        return []
+    out: list[Sample] = []
+    for p in raw:
+        topic = p.get("topic") if isinstance(p, dict) else None
+        data = p.get("data") if isinstance(p, dict) else None
+        if not isinstance(topic, str) or not isinstance(data, bytes) or carried_topic_error(s.key, topic):
+            return None
+        out.append(Sample(topic, data, s.log_time_ns, s.wall))
+    obj["carried"] = []
+    got[1].carried = []  # type: ignore[attr-defined]
+    return out
 
 
 def compare_counts(

@@ -22,7 +22,7 @@ from typing import Any
 
 import zenoh
 
-from common.codec import DecodeError, decode, encode
+from common.codec import DecodeError, decode, encode, unpack_carried
 from common.messages import OPERATOR, Event, ManualCommand, key, model_for_key
 from common.session import ALIVE, IDENTITY, SCENARIO_KEY, config_from_args
 from rov.gui.state import topic_of
@@ -30,6 +30,8 @@ from rov.gui.state import topic_of
 log = logging.getLogger("gui")
 #: how long after declaring the identity token manual commands start (the token reaches Njord first)
 IDENTITY_SETTLE_S = 0.2
+#: a carrier's parts are samples of their own topics (:meth:`LiveBridge._on_sample`), not fields of it
+_CARRIED = {"carried"}
 
 
 class LiveBridge:
@@ -76,8 +78,16 @@ class LiveBridge:
         k = str(sample.key_expr)
         raw = sample.payload.to_bytes()
         self.last_wall = time.monotonic()
+        try:  # in lockstep a step's data rides in its ack or tick (issue 17): each part is a sample of its topic
+            parts = unpack_carried(k, raw)
+        except DecodeError:
+            parts = []
+            with self._lock:
+                self.decode_errors += 1
         with self._lock:
             self.samples += 1
+            for pk, pdata in parts:
+                self._raw[pk] = pdata
             if k.endswith("/events"):
                 self._events.append((k, raw))
             else:
@@ -115,7 +125,7 @@ class LiveBridge:
             if model is None:
                 continue
             try:
-                samples[topic_of(k)] = decode(data, model, k).model_dump(mode="json")
+                samples[topic_of(k)] = decode(data, model, k).model_dump(mode="json", exclude=_CARRIED)
             except DecodeError:
                 self.decode_errors += 1
         evs: list[dict[str, Any]] = []

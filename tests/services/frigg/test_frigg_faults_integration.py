@@ -28,7 +28,7 @@ import zenoh
 
 from common.codec import decode
 from common.messages import Event, GroundTruth, MissionStatus, ObstacleReport
-from common.session import make_config
+from common.session import make_config, observe
 from rov.runner import SERVICE_MODULES
 from tests.conftest import ROOT
 
@@ -97,19 +97,23 @@ class Run:
         self.last_obstacle_t: float | None = None
         self.session = zenoh.open(make_config("client", [endpoint]))
         self.subs = [
-            self._sub("rov/minerva/verdandi/truth", GroundTruth, self.truth.append),
-            self._sub("rov/minerva/*/events", Event, self.events.append),
-            self._sub("rov/minerva/frigg/status", MissionStatus, self._on_status),
-            self._sub("rov/minerva/vslam/obstacle", ObstacleReport, self._on_obstacle),
+            *self._sub("rov/minerva/verdandi/truth", GroundTruth, self.truth.append),
+            *self._sub("rov/minerva/*/events", Event, self.events.append),
+            *self._sub("rov/minerva/frigg/status", MissionStatus, self._on_status),
+            *self._sub("rov/minerva/vslam/obstacle", ObstacleReport, self._on_obstacle),
         ]
 
-    def _sub(self, key: str, model: type, sink: Callable[[object], None]) -> zenoh.Subscriber:
-        def on(sample: zenoh.Sample) -> None:
-            msg = decode(sample.payload.to_bytes(), model, key)
+    def _sub(self, key: str, model: type, sink: Callable[[object], None]) -> list[zenoh.Subscriber]:
+        """Samples of ``key``, also those carried by acks and ticks in lockstep (events are never carried)."""
+
+        def on(_topic: str, raw: bytes) -> None:
+            msg = decode(raw, model, key)
             with self.lock:
                 sink(msg)
 
-        return self.session.declare_subscriber(key, on)
+        if "*" in key:
+            return [self.session.declare_subscriber(key, lambda s: on(key, s.payload.to_bytes()))]
+        return observe(self.session, key, on)
 
     def _on_status(self, m: object) -> None:
         self.status = m  # type: ignore[assignment]
