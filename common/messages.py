@@ -92,10 +92,13 @@ class Part(BaseModel):
     data: bytes = Field(max_length=MAX_PART_BYTES)
 
 
+@functools.lru_cache(maxsize=1024)
 def carried_topic_error(carrier_topic: str, part_topic: str) -> str:
     """Why ``part_topic`` may not ride in a sample on ``carrier_topic`` ("" if it may): a part must be a topic
     of the same vehicle and service as its carrier (so the access rules on the carrier's key cover it, and
-    a service cannot speak on another's topic through its ack), and no carrier rides in another."""
+    a service cannot speak on another's topic through its ack), and no carrier rides in another. Cached: every
+    part of every carrier is checked, and a run has a few dozen pairs (the bound keeps a stranger's many from
+    growing it)."""
     head, _, _ = carrier_topic.rpartition("/")
     p_head, _, p_last = part_topic.rpartition("/")
     if p_head != head or not p_last or part_topic.count("/") != 3:
