@@ -158,9 +158,10 @@ def _open(endpoint: str) -> Any:
 
 def _until_signalled() -> threading.Event:
     """SIGTERM/SIGINT set the event: the helper then closes its session (a callback thread keeps it alive)."""
+    from common.session import on_signals
+
     stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_a: stop.set())
+    on_signals(lambda _s: stop.set())
     return stop
 
 

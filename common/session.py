@@ -595,26 +595,46 @@ def watch_parent(stop: threading.Event, log: logging.Logger, env: str = PARENT_P
     return True
 
 
-def stop_on_signals(stop: threading.Event, log: logging.Logger) -> None:
-    """SIGINT and SIGTERM set ``stop``, from a thread of their own. A Python handler runs between two bytecodes
-    of the main thread, which may be inside ``stop.set()`` or ``stop.wait()`` holding the event's lock: a
-    handler that set the event itself deadlocked the process on a second signal (seen: the kernel's SIGTERM
-    on the runner's death arriving twice, issue 17's CI). The handler only puts the signal on a SimpleQueue,
-    whose put is reentrant; the relay thread logs it and sets the event."""
-    signals: queue.SimpleQueue[int] = queue.SimpleQueue()
+def on_signals(
+    action: Callable[[int], None], signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
+) -> Callable[[], None]:
+    """Call ``action(signum)`` for each of ``signals``, from a thread of its own; returns a function that puts
+    the previous handlers back. A Python handler runs between two bytecodes of the main thread, which may be
+    inside ``Event.set()`` or ``Event.wait()`` holding the event's lock: a handler that set an event itself
+    deadlocked the process on a second signal (seen: the kernel's SIGTERM on the runner's death arriving
+    twice, issue 17's CI). The handler only puts the signal on a SimpleQueue, whose put is reentrant; the
+    relay thread does the rest. The one way this project handles signals."""
+    queued: queue.SimpleQueue[int | None] = queue.SimpleQueue()
 
     def relay() -> None:
-        while True:
-            signum = signals.get()
-            log.info("signal %d: stopping", signum)
-            stop.set()
+        while (signum := queued.get()) is not None:
+            try:
+                action(signum)
+            except Exception:  # an action's bug must not end the relay: the next signal still counts
+                logging.getLogger(__name__).exception("signal %d: handler failed", signum)
 
     def handler(signum: int, _frame: object) -> None:
-        signals.put(signum)
+        queued.put(signum)
 
     threading.Thread(target=relay, name="signals", daemon=True).start()
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    old = {s: signal.signal(s, handler) for s in signals}
+
+    def restore() -> None:
+        for s, h in old.items():
+            signal.signal(s, h)
+        queued.put(None)  # the relay ends after any signal still queued
+
+    return restore
+
+
+def stop_on_signals(stop: threading.Event, log: logging.Logger) -> Callable[[], None]:
+    """SIGINT and SIGTERM set ``stop`` (:func:`on_signals`, which says why from a thread of their own)."""
+
+    def act(signum: int) -> None:
+        log.info("signal %d: stopping", signum)
+        stop.set()
+
+    return on_signals(act)
 
 
 def run_service(node: Node, worker: Callable[[], None] | None = None) -> int:

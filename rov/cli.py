@@ -126,12 +126,10 @@ def _wait_for_go(log: object) -> bool:
     import signal
     import threading
 
-    from common.session import watch_parent
+    from common.session import on_signals, watch_parent
 
     go, stop = threading.Event(), threading.Event()
-    signal.signal(signal.SIGUSR1, lambda *_a: go.set())
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_a: stop.set())
+    on_signals(lambda s: (go if s == signal.SIGUSR1 else stop).set(), (signal.SIGUSR1, signal.SIGTERM, signal.SIGINT))
     watch_parent(stop, log)  # type: ignore[arg-type]
     while not go.wait(0.05):
         if stop.is_set():

@@ -24,7 +24,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -42,7 +41,7 @@ from common.expect import describe, evaluate
 from common.messages import OPERATOR, SERVICES, Clock, Message, key, model_for_key
 from common.scenario import Scenario, ScenarioError, load_scenario
 from common.security import RECORDER, SERVICE_PACKAGES, SecurityError
-from common.session import ALIVE, load_zenoh_file, make_config
+from common.session import ALIVE, load_zenoh_file, make_config, on_signals
 from rov.faults import FaultPlan, RestartPolicy
 from rov.foxglove import SCENARIO_ATTACHMENT, FoxgloveConverter  # the attachment the converter reads
 from rov.monitor import MissionMonitor
@@ -327,22 +326,16 @@ def _outcome_code(summary: dict[str, object], written: bool, rec: dict[str, obje
 
 
 class _Signals:
-    """SIGINT/SIGTERM end the wait for the run (and are restored afterwards)."""
+    """SIGINT/SIGTERM end the wait for the run (and are restored afterwards; common.session.on_signals)."""
 
     def __init__(self, monitor: MissionMonitor) -> None:
         self.hit = threading.Event()
-        self._old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
-        def on_signal(_s: int, _f: object) -> None:
+        def on_signal(_s: int) -> None:
             self.hit.set()
             monitor.finished.set()
 
-        for sig in self._old:
-            signal.signal(sig, on_signal)
-
-    def restore(self) -> None:
-        for sig, h in self._old.items():
-            signal.signal(sig, h)
+        self.restore = on_signals(on_signal)
 
 
 def watch_mission(

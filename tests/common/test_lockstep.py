@@ -98,3 +98,37 @@ def test_a_signal_while_the_stop_event_is_locked_neither_blocks_nor_is_lost() ->
     finally:
         signal.signal(signal.SIGINT, saved[0])
         signal.signal(signal.SIGTERM, saved[1])
+
+
+def test_on_signals_restores_the_old_handlers_and_survives_a_failing_action() -> None:
+    """`rov run` waits for its run with its own handlers and puts the old ones back; an action that raises must
+    not end the relay, or the next SIGTERM would be lost."""
+    import os
+    import signal
+
+    from common.session import on_signals
+
+    def old(_s: int, _f: object) -> None:
+        pass
+
+    saved = signal.signal(signal.SIGUSR2, old)
+    seen: list[int] = []
+    got = threading.Event()
+
+    def act(signum: int) -> None:
+        seen.append(signum)
+        if len(seen) == 1:
+            raise RuntimeError("a bug in the first call")
+        got.set()
+
+    try:
+        restore = on_signals(act, (signal.SIGUSR2,))
+        assert signal.getsignal(signal.SIGUSR2) is not old
+        os.kill(os.getpid(), signal.SIGUSR2)
+        os.kill(os.getpid(), signal.SIGUSR2)
+        assert got.wait(2.0), seen
+        assert seen == [signal.SIGUSR2, signal.SIGUSR2]
+        restore()
+        assert signal.getsignal(signal.SIGUSR2) is old
+    finally:
+        signal.signal(signal.SIGUSR2, saved)
