@@ -8,8 +8,9 @@ the process's CPU per step. A second table gives every process's CPU per step, t
 runner's (this process: the recorder, the monitor) included, since on two cores lockstep is CPU-bound: the
 wall per step is about the whole CPU per step over the cores, and CPU figures move less with the load.
 Targets on a 2-core machine: transit_demo at >= 20x real time (foundation issue); the full mission of
-thesis 7.4.1 (thesis_7_4_1_full_mission: mapping, charging, sampling, obstacle avoidance) at >= 30x
-(issue 7), since CI runs the whole scenario library in lockstep. Both run by default.
+thesis 7.4.1 (thesis_7_4_1_full_mission: mapping, charging, sampling, obstacle avoidance) at >= 70x
+(issue 17; issue 7 asked 30x), since CI and campaigns run whole scenario libraries in lockstep. Both run by
+default.
 
     python bench/realtime_factor.py [SCENARIO ...] [--runs N]
 """
@@ -28,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from rov.runner import run_mission  # noqa: E402
 
-TARGETS = {"transit_demo": 20.0, "thesis_7_4_1_full_mission": 30.0}
+TARGETS = {"transit_demo": 20.0, "thesis_7_4_1_full_mission": 70.0}
 DEFAULT = [ROOT / "scenarios" / f"{name}.yaml" for name in TARGETS]
 
 
