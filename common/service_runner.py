@@ -532,6 +532,8 @@ def _wire(node: Node, svc: Service | ClockOwner, inbox: Inbox, watcher: Watcher)
     for q in svc.QUERIES:
         node.serve(q.concrete(node.vehicle), getattr(svc, q.answer), getattr(svc, q.refuse))
     watcher.start()
+    for carrier in node.follow_carriers():
+        node.log.info("following %s: it carries data this service reads", carrier)
     return inputs
 
 

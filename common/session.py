@@ -29,6 +29,7 @@ from common.alarms import RAISED_WALL, AlarmEdge, EventHold
 from common.cli_types import timeout_or_forever
 from common.codec import DecodeError, decode, encode, unpack_carried
 from common.messages import (
+    CARRIERS,
     DEFAULT_VEHICLE,
     PUBLISHED_EVENT,
     Event,
@@ -37,6 +38,7 @@ from common.messages import (
     carried_topic_error,
     carrier_key,
     key,
+    model_for_key,
 )
 
 M = TypeVar("M", bound=Message)
@@ -368,6 +370,22 @@ class Node:
             on_payload(sample.payload.to_bytes(), str(sample.key_expr), source_of(sample))
 
         self._decl.append(self.session.declare_subscriber(ke, on_sample))
+
+    def follow_carriers(self) -> list[str]:
+        """Subscribe to the carrier (:func:`common.messages.carrier_key`) of every concrete topic subscribed to
+        whose carrier is not subscribed yet, so a topic's data reaches its subscriber in lockstep too, whatever
+        else the service reads; the carrier itself is not handed on. Call after the last subscription; returns
+        the carriers it added (none for today's services: each reads the ack or tick that announces its data)."""
+        added: list[str] = []
+        for ke in list(self._routes):
+            last = ke.rpartition("/")[2]
+            carrier = carrier_key(ke)
+            model = model_for_key(carrier)
+            if last in CARRIERS or carrier in self._routes or model is None:
+                continue
+            self.subscribe(model, lambda *_a: None, key_expr=carrier, with_source=True)
+            added.append(carrier)
+        return added
 
     def _payload_handler(
         self, model: type[M], callback: Callable[..., None], with_source: bool

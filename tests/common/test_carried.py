@@ -164,3 +164,15 @@ def test_the_log_files_each_part_under_its_topic(tmp_path) -> None:
     clocks = [o for t, _, o in rows if t == CLOCK and isinstance(o, dict)]
     assert all(c["carried"] == [] for c in clocks)  # each part is in the log once
     assert [o["step"] for t, _, o in rows if t == SENSORS] == [0, 1, 2]
+
+
+def test_a_topic_read_without_its_carrier_gets_the_carrier_followed(node: Node) -> None:
+    """In lockstep a topic's data comes only inside its carrier: a service that reads Verdandi's sensors but
+    not the tick must still get them."""
+    got: list[str] = []
+    node.subscribe(Sensors, lambda m, t, s: got.append(t), key_expr=SENSORS, with_source=True)
+    node.subscribe(NavEstimate, lambda m, t, s: got.append(t), key_expr=NAV, with_source=True)
+    assert sorted(node.follow_carriers()) == [NJORD_ACK, CLOCK]
+    assert node.follow_carriers() == []  # once
+    _deliver(node, CLOCK, encode(tick(4, Part(topic=SENSORS, data=encode(sensors(4))))))
+    assert got == [SENSORS]  # the part; the carrier itself is nobody's input here
