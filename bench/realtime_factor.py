@@ -27,6 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from common.session import StepCosts  # noqa: E402
 from rov.runner import run_mission  # noqa: E402
 
 TARGETS = {"transit_demo": 20.0, "thesis_7_4_1_full_mission": 70.0}
@@ -114,8 +115,9 @@ def breakdown(runs: list[dict[str, dict[str, float]]], stepping_s: float | None)
     services = sorted({svc for r in runs for svc in r})
     if not services:
         return "  (no step costs in the summaries)"
-    head = "| service | steps | out/step | in/step | " + " | ".join(f"{p} ms" for p in PARTS) + " |"
-    rows = [head, "|" + "---|" * (4 + len(PARTS))]
+    counts = "samples out/step | carried out/step | samples in/step | carried in/step"
+    head = f"| service | steps | {counts} | " + " | ".join(f"{p} ms" for p in PARTS) + " |"
+    rows = [head, "|" + "---|" * (6 + len(PARTS))]
     for svc in services:
         got = [r[svc] for r in runs if svc in r]
 
@@ -123,7 +125,7 @@ def breakdown(runs: list[dict[str, dict[str, float]]], stepping_s: float | None)
             return statistics.median(float(g.get(f, 0.0)) for g in got)
 
         steps = med("steps") or 1.0
-        cells = [svc, f"{steps:.0f}", f"{med('samples_out') / steps:.1f}", f"{med('samples_in') / steps:.1f}"]
+        cells = [svc, f"{steps:.0f}"] + [f"{med(c) / steps:.1f}" for c in StepCosts.COUNTS]
         cells += [f"{med(f'{p}_ms'):.3f}" for p in PARTS]
         rows.append("| " + " | ".join(cells) + " |")
     if stepping_s and runs and "verdandi" in runs[0]:

@@ -225,11 +225,16 @@ class StepCosts:
     wall-time parts include time spent waiting for a core, the CPU time does not."""
 
     FIELDS = ("encode", "put", "decode", "callback", "wait_inputs", "handle", "idle")
+    #: zenoh samples put and received, and the messages they carried (lockstep: a step's data rides in its ack
+    #: or tick, so a sample is not a message)
+    COUNTS = ("samples_out", "carried_out", "samples_in", "carried_in")
 
     def __init__(self) -> None:
         self.steps = 0
         self.samples_out = 0
+        self.carried_out = 0
         self.samples_in = 0
+        self.carried_in = 0
         self._cpu0 = time.process_time()
         for f in self.FIELDS:
             setattr(self, f, 0.0)
@@ -238,9 +243,8 @@ class StepCosts:
         """Per-step milliseconds of each part (totals / steps), the process's CPU per step, and the counts."""
         n = max(self.steps, 1)
         cpu = time.process_time() - self._cpu0
-        out: dict[str, float | int] = {"steps": self.steps, "samples_out": self.samples_out,
-                                       "samples_in": self.samples_in, "cpu_s": round(cpu, 3),
-                                       "process_cpu_s": round(time.process_time(), 3)}  # fmt: skip
+        out: dict[str, float | int] = {"steps": self.steps, **{c: getattr(self, c) for c in self.COUNTS}}
+        out.update(cpu_s=round(cpu, 3), process_cpu_s=round(time.process_time(), 3))
         for f in self.FIELDS:
             out[f"{f}_ms"] = round(1000.0 * getattr(self, f) / n, 4)
         out["cpu_ms"] = round(1000.0 * cpu / n, 4)
@@ -270,6 +274,7 @@ class Publisher(Generic[M]):
             costs.samples_out += 1
             for p in parts or ():
                 node.published[p.topic] += 1
+                costs.carried_out += 1
 
     def pack(self, msg: M) -> Part:
         """``msg`` encoded for a carrier (not put, not yet counted: the carrier's put counts it)."""
@@ -299,7 +304,7 @@ class Node:
         self._identity: Any = None
         self._decl: list[Any] = []
         #: concrete key -> the payload handlers of its subscriptions, for data carried by acks and ticks
-        self._routes: dict[str, list[Callable[[bytes, str, str | None], None]]] = {}
+        self._routes: dict[str, list[Callable[..., None]]] = {}
         self.install_signal_handlers()  # before anything a peer can see, e.g. our liveliness token
         watch_parent(self.stop, self.log)
         self.log.info("opening zenoh session (mode %s)", args.mode)
@@ -389,10 +394,12 @@ class Node:
 
     def _payload_handler(
         self, model: type[M], callback: Callable[..., None], with_source: bool
-    ) -> Callable[[bytes, str, str | None], None]:
+    ) -> Callable[..., None]:
+        """``on_payload(raw, topic, source, carried=False)``: decode, check, deliver; ``carried``: a part of an ack
+        or tick (counted apart from zenoh samples)."""
         costs, clock = self.costs, perf_counter
 
-        def on_payload(raw: bytes, topic: str, source: str | None) -> None:
+        def on_payload(raw: bytes, topic: str, source: str | None, carried: bool = False) -> None:
             t0 = clock()
             try:
                 msg = decode(raw, model, topic)
@@ -406,7 +413,7 @@ class Node:
             if parts:  # the step's data first, then its carrier (as when each was a sample of its own)
                 for part in parts:
                     for route in self._routes.get(part.topic, ()):
-                        route(part.data, part.topic, source)
+                        route(part.data, part.topic, source, True)
                 msg.carried = []  # delivered: the carrier is kept (inboxes, re-sends) without them
             t2 = clock()
             try:
@@ -418,7 +425,10 @@ class Node:
                 self.log.exception("handler for %s failed", topic)
             costs.decode += t1 - t0
             costs.callback += clock() - t2
-            costs.samples_in += 1
+            if carried:
+                costs.carried_in += 1
+            else:
+                costs.samples_in += 1
 
         return on_payload
 

@@ -109,6 +109,7 @@ def test_a_carried_part_takes_the_same_path_as_a_sample_of_its_topic(node: Node)
     assert got[0][1] == sensors(7) and got[0][2] == "zid-verdandi"  # with the carrier's source
     assert got[1][1].carried == [] and got[1][1].step == 7  # the carrier is kept without its parts
     assert node.total_decode_errors == 0
+    assert (node.costs.samples_in, node.costs.carried_in) == (1, 1)  # one sample, one message carried by it
 
 
 def test_a_bad_part_is_a_decode_error_of_its_topic_and_the_rest_is_delivered(node: Node) -> None:
@@ -148,6 +149,7 @@ def test_a_put_counts_every_part_it_carries(node: Node) -> None:
     pub(tick(1, part))
     pub(tick(1, part))  # a re-sent step counts its parts again: the recorder files them again
     assert node.published[CLOCK] == 2 and node.published[SENSORS] == 2
+    assert (node.costs.samples_out, node.costs.carried_out) == (2, 2)
 
 
 def test_the_log_files_each_part_under_its_topic(tmp_path) -> None:
