@@ -305,6 +305,8 @@ class Node:
         self._decl: list[Any] = []
         #: concrete key -> the payload handlers of its subscriptions, for data carried by acks and ticks
         self._routes: dict[str, list[Callable[..., None]]] = {}
+        #: the wildcard key expressions subscribed to (they receive carriers but are not routes)
+        self._wild: list[zenoh.KeyExpr] = []
         self.install_signal_handlers()  # before anything a peer can see, e.g. our liveliness token
         watch_parent(self.stop, self.log)
         self.log.info("opening zenoh session (mode %s)", args.mode)
@@ -370,6 +372,8 @@ class Node:
         on_payload = self._payload_handler(model, callback, with_source)
         if "*" not in ke:
             self._routes.setdefault(ke, []).append(on_payload)
+        else:
+            self._wild.append(zenoh.KeyExpr(ke))
 
         def on_sample(sample: zenoh.Sample) -> None:
             on_payload(sample.payload.to_bytes(), str(sample.key_expr), source_of(sample))
@@ -378,15 +382,21 @@ class Node:
 
     def follow_carriers(self) -> list[str]:
         """Subscribe to the carrier (:func:`common.messages.carrier_key`) of every concrete topic subscribed to
-        whose carrier is not subscribed yet, so a topic's data reaches its subscriber in lockstep too, whatever
-        else the service reads; the carrier itself is not handed on. Call after the last subscription; returns
-        the carriers it added (none for today's services: each reads the ack or tick that announces its data)."""
+        whose carrier is not received yet, so a topic's data reaches its subscriber in lockstep too, whatever
+        else the service reads; the carrier itself is not handed on. Not followed: a carrier a wildcard
+        subscription already receives (a second subscription would deliver each part twice), and the node's own
+        (a topic in its key space that it reads, e.g. Njord's manual commands, is somebody else's and never rides
+        in its ack). Call after the last subscription; returns the carriers it added (none for today's
+        services: each reads the ack or tick that announces its data)."""
         added: list[str] = []
+        own = carrier_key(f"rov/{self.vehicle}/{self.service}/any")
         for ke in list(self._routes):
             last = ke.rpartition("/")[2]
             carrier = carrier_key(ke)
             model = model_for_key(carrier)
             if last in CARRIERS or carrier in self._routes or model is None:
+                continue
+            if carrier == own or any(w.includes(zenoh.KeyExpr(carrier)) for w in self._wild):
                 continue
             self.subscribe(model, lambda *_a: None, key_expr=carrier, with_source=True)
             added.append(carrier)
@@ -809,6 +819,12 @@ def start_node(
 # ---------------------------------------------------------------- the lockstep loop of a service
 
 
+#: real time: a peer waits at most this share of the tick interval for the data of the tick's step
+REALTIME_WAIT_SHARE = 0.25
+#: ... and this long on the first tick, before it has seen an interval
+REALTIME_FIRST_WAIT_S = 0.005
+
+
 def step_loop(
     node: Node,
     ticks: Any,
@@ -825,7 +841,11 @@ def step_loop(
     with the ticks its plausibility checks accepted). In lockstep, first wait until every input ``name`` of
     step ``k + offset`` is in the inbox (``needs`` maps names to offsets: 0 for Verdandi's data of the same
     step, -1 for a peer's answer to the previous one), plus the data those acks announce (``companions``:
-    ack name -> input names); in real time, take the newest tick and go.
+    ack name -> input names); in real time, take the newest tick, and wait a little for the data Verdandi
+    published for it (offset-0 inputs, and those its ``published`` list names) when any is not in yet: zenoh
+    orders samples per key only, so under load a tick can overtake the step's sensors, and a step taken at once
+    would control on the previous step's. The wait is bounded by :data:`REALTIME_WAIT_SHARE` of the last
+    interval between ticks (the wall period as this loop sees it); then the step goes on with the newest.
 
     Recovery (issue 13): a re-sent tick of a step already handled calls ``replay`` (re-publish, never step
     twice), also while waiting, so two peers each missing the other's lost answer cannot deadlock; a tick
@@ -834,13 +854,21 @@ def step_loop(
     can never get them."""
     first = True
     costs, now = node.costs, perf_counter
+    same_step = {n: off for n, off in needs.items() if off == 0}
+    from_clock = {"clock": companions["clock"]} if companions and "clock" in companions else {}
+    last_tick, period = None, REALTIME_FIRST_WAIT_S / REALTIME_WAIT_SHARE
     while not node.stop.is_set():
         t0 = now()
         got = ticks.next(0.2)
-        costs.idle += now() - t0
+        t1 = now()
+        costs.idle += t1 - t0
         if got is None:
             continue
         what, k, clock, restart = got
+        if what == "tick" and not clock.lockstep:
+            if last_tick is not None:
+                period = t1 - last_tick
+            last_tick = t1
         if what == "replay":
             if replay is not None:
                 replay()
@@ -863,6 +891,10 @@ def step_loop(
                 continue
             if missing:
                 node.log.error("step %d: going on without %s", k, ", ".join(missing))
+        else:
+            t0 = now()
+            inbox.wait_step({n: k for n in same_step}, from_clock, REALTIME_WAIT_SHARE * period)
+            costs.wait_inputs += now() - t0
         t0 = now()
         handle(k, clock)
         costs.handle += now() - t0

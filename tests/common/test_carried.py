@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import time
 
 import msgpack
 import pytest
@@ -178,3 +179,20 @@ def test_a_topic_read_without_its_carrier_gets_the_carrier_followed(node: Node) 
     assert node.follow_carriers() == []  # once
     _deliver(node, CLOCK, encode(tick(4, Part(topic=SENSORS, data=encode(sensors(4))))))
     assert got == [SENSORS]  # the part; the carrier itself is nobody's input here
+
+
+def test_no_carrier_is_followed_twice_nor_the_nodes_own(node: Node) -> None:
+    """A topic in the node's own key space that it reads is another's (e.g. the operator's manual commands
+    under njord/): its own ack never carries it. And a carrier a wildcard subscription receives already
+    (the watcher's ack/*) would deliver every part twice if it were followed as well."""
+    got: list[str] = []
+    node.subscribe(Setpoint, lambda m, t, s: got.append(t), key_expr="rov/minerva/frigg/setpoint", with_source=True)
+    node.subscribe(Ack, lambda *_a: None, key_expr="rov/minerva/*/ack", with_source=True)
+    node.subscribe(NavEstimate, lambda m, t, s: got.append(t), key_expr=NAV, with_source=True)
+    assert node.follow_carriers() == []
+    node.session.put(NJORD_ACK, encode(Ack(service="njord", step=3, carried=[Part(topic=NAV, data=encode(nav(3)))])))
+    deadline = time.monotonic() + 5.0
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)  # a second delivery, if any, would be here by now
+    assert got == [NAV]  # once, through the wildcard

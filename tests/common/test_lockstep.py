@@ -132,3 +132,60 @@ def test_on_signals_restores_the_old_handlers_and_survives_a_failing_action() ->
         assert signal.getsignal(signal.SIGUSR2) is old
     finally:
         signal.signal(signal.SIGUSR2, saved)
+
+
+def _realtime_loop(ib: "Inbox", ticks: "object", seen: list, stop: threading.Event) -> threading.Thread:
+    import logging
+    from types import SimpleNamespace
+
+    from common.session import StepCosts, step_loop
+
+    node = SimpleNamespace(stop=stop, costs=StepCosts(), log=logging.getLogger("test-realtime-loop"))
+
+    def handle(k: int, clock: object) -> None:
+        seen.append((k, ib.latest("sensors"), time.monotonic()))
+        if len(seen) >= 2:
+            stop.set()
+
+    needs = {"clock": 0, "sensors": 0, "ack/frigg": -1}
+    th = threading.Thread(target=step_loop, args=(node, ticks, ib, needs, handle, {"clock": ("battery",)}))
+    th.start()
+    return th
+
+
+def test_a_realtime_step_waits_briefly_for_its_own_sensors_when_the_tick_overtook_them():
+    """Zenoh orders per key only: under load the tick of step k can arrive before its sensors. A real-time peer
+    then waits (a share of the tick interval) for them instead of controlling on step k-1's; it never waits for
+    a peer's answer (offset -1), and data that does not come costs one bounded wait, not the step."""
+    from types import SimpleNamespace
+
+    from common.lockstep import Ticks
+    from common.session import REALTIME_WAIT_SHARE
+
+    ib, ticks, seen, stop = Inbox(), Ticks(), [], threading.Event()
+
+    def tick(k: int, published: list[str]) -> None:
+        clock = SimpleNamespace(step=k, lockstep=False, final=False, published=published)
+        ib.put("clock", k, clock)
+        ticks.offer(k, clock)
+
+    th = _realtime_loop(ib, ticks, seen, stop)
+    ib.put("sensors", 0, "S0")
+    tick(0, ["sensors"])
+    time.sleep(0.2)
+    ib.put("sensors", 1, "S1")
+    t0 = time.monotonic()
+    tick(1, ["sensors", "battery"])  # the battery it announces never comes
+    th.join(5.0)
+    assert [(k, s) for k, s, _ in seen] == [(0, (0, "S0")), (1, (1, "S1"))]
+    assert seen[1][2] - t0 <= REALTIME_WAIT_SHARE * 0.2 + 0.1  # bounded by a share of the 0.2 s interval
+
+    ib, ticks, seen, stop = Inbox(), Ticks(), [], threading.Event()
+    th = _realtime_loop(ib, ticks, seen, stop)
+    ib.put("sensors", 0, "S0")
+    tick(0, ["sensors"])
+    time.sleep(0.2)
+    tick(1, ["sensors"])  # ahead of its sensors
+    threading.Timer(0.01, ib.put, ("sensors", 1, "S1")).start()
+    th.join(5.0)
+    assert [(k, s) for k, s, _ in seen] == [(0, (0, "S0")), (1, (1, "S1"))]  # not step 0's

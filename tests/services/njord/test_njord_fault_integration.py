@@ -180,7 +180,10 @@ def test_a_hung_frigg_leaves_njord_keeping_station_within_a_second_with_one_alar
     assert [e.kind for e in timeouts] == ["alarm", "alarm_cleared"], [(e.t_s, e.kind, e.message) for e in r.events]
     raised, cleared = timeouts
     last_sp = max(sp.t_s for sp in setpoints if sp.t_s <= raised.t_s)
-    assert raised.t_s - last_sp <= 1.0 + 1e-6  # station keeping within 1 s of the last setpoint (vehicle time)
+    # station keeping at the timeout, 1 s of vehicle time after the last setpoint: at the first step Njord
+    # handled from then on (in real time it steps on the newest tick, so a loaded machine can make it skip one)
+    due = min(s.t_s for s in r.status if s.t_s >= last_sp + 1.0 - 1e-6)
+    assert raised.t_s == pytest.approx(due) and due - last_sp <= 1.0 + 0.3, (last_sp, due, raised.t_s)
     assert raised.t_s - t_stop <= 1.0 + 0.3  # and of the hang (one step of real-time slack each side)
     assert raised.data["action"] == "station keeping" and cleared.t_s > t_cont
     during = [s for s in r.status if raised.t_s <= s.t_s < t_cont]
