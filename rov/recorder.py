@@ -31,6 +31,7 @@ import errno
 import json
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -196,6 +197,12 @@ class _Commit:
     derived: dict[str, int]
 
 
+#: how much lower (a nice increment) the writer thread runs than the rest of its process. The writer is queued
+#: from zenoh's callback, so it can fall behind and catch up; running at the services' priority, it took a core
+#: from them in the middle of a step (lockstep on two cores: the full mission +8 % with it lowered, issue 17)
+WRITER_NICE = 10
+
+
 class Recorder:
     """Thread-safe front (:meth:`submit`), single writer thread behind it. ``on_error(message)`` is called
     once, at once, if the log cannot be written (from the writer thread, or from :meth:`close`)."""
@@ -206,8 +213,10 @@ class Recorder:
         consumer: Consumer | None = None,
         on_error: Callable[[str], None] | None = None,
         derive: Derive | None = None,
+        nice: int = WRITER_NICE,
     ) -> None:
         self.path = Path(path)
+        self._nice = nice
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._sink = _Sink(self.path)
         try:
@@ -430,6 +439,10 @@ class Recorder:
             self._commit()
 
     def _run(self) -> None:
+        if self._nice:  # a thread is a task of its own on Linux: this lowers the writer only, not zenoh's threads
+            me = threading.get_native_id()
+            with contextlib.suppress(OSError, AttributeError):  # not Linux, or refused: the process's priority
+                os.setpriority(os.PRIO_PROCESS, me, os.getpriority(os.PRIO_PROCESS, me) + self._nice)
         seq = 0
         while True:
             s = self._queue.get()

@@ -251,3 +251,24 @@ def test_a_converter_failure_costs_its_own_output_only(tmp_path, caplog):
     with open(tmp_path / "log.mcap", "rb") as f:
         tfs = [json.loads(m.data) for _s, c, m in make_reader(f).iter_messages(topics=["/tf"])]
     assert tfs[12]["translation"]["y"] == pytest.approx(truth(14).north)  # no origin from the scenario
+
+
+def test_the_writer_runs_below_the_process_and_records_all_the_same(tmp_path: Path) -> None:
+    """Issue 17: the writer thread yields the cores to the services (it is queued and catches up); zenoh's
+    threads, which only queue, keep the process's priority."""
+    import os
+    import time
+
+    from rov.recorder import WRITER_NICE
+
+    base = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    for nice, want in ((WRITER_NICE, min(base + WRITER_NICE, 19)), (0, base)):
+        rec = Recorder(tmp_path / f"n{nice}.mcap", nice=nice)
+        for k in range(50):
+            rec.submit("rov/minerva/verdandi/clock", encode(Clock(step=k, t_s=k * 0.1, dt_s=0.1, lockstep=True)))
+        deadline = time.monotonic() + 5.0
+        while rec.total() < 50 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert os.getpriority(os.PRIO_PROCESS, rec._thread.native_id) == want
+        assert rec.close()["recorded"] == {"rov/minerva/verdandi/clock": 50}
+    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == base  # the caller's thread is untouched
