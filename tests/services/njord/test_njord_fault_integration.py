@@ -169,6 +169,7 @@ def test_a_hung_frigg_leaves_njord_keeping_station_within_a_second_with_one_alar
             t_stop = r.t
             at_stop = r.truth[max(r.truth)]
         r.wait_until(lambda: r.t >= t_stop + hang_s, 30, "the hang")
+        before_cont = list(setpoints)  # after SIGCONT, Frigg can still put setpoints of steps before the hang
         os.kill(r.procs["frigg"].pid, signal.SIGCONT)
         t_cont = r.t
         back = lambda: any(e.kind == "alarm_cleared" and e.t_s > t_cont for e in r.alarms("setpoint_timeout"))  # noqa: E731
@@ -179,7 +180,7 @@ def test_a_hung_frigg_leaves_njord_keeping_station_within_a_second_with_one_alar
     timeouts = [e for e in r.alarms("setpoint_timeout") if e.t_s >= t_stop]
     assert [e.kind for e in timeouts] == ["alarm", "alarm_cleared"], [(e.t_s, e.kind, e.message) for e in r.events]
     raised, cleared = timeouts
-    last_sp = max(sp.t_s for sp in setpoints if sp.t_s <= raised.t_s)
+    last_sp = max(sp.t_s for sp in before_cont)  # the last one Frigg put before it hung
     # station keeping at the timeout, 1 s of vehicle time after the last setpoint: at the first step Njord
     # handled from then on (in real time it steps on the newest tick, so a loaded machine can make it skip one)
     due = min(s.t_s for s in r.status if s.t_s >= last_sp + 1.0 - 1e-6)
