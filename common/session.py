@@ -389,7 +389,7 @@ class Node:
         in its ack). Call after the last subscription; returns the carriers it added (none for today's
         services: each reads the ack or tick that announces its data)."""
         added: list[str] = []
-        own = carrier_key(f"rov/{self.vehicle}/{self.service}/any")
+        own = carrier_key(self._events.key)  # the carrier of the node's own topics
         for ke in list(self._routes):
             last = ke.rpartition("/")[2]
             carrier = carrier_key(ke)
@@ -854,7 +854,7 @@ def step_loop(
     can never get them."""
     first = True
     costs, now = node.costs, perf_counter
-    same_step = {n: off for n, off in needs.items() if off == 0}
+    same_step = tuple(n for n, off in needs.items() if off == 0)
     from_clock = {"clock": companions["clock"]} if companions and "clock" in companions else {}
     last_tick, period = None, REALTIME_FIRST_WAIT_S / REALTIME_WAIT_SHARE
     while not node.stop.is_set():
