@@ -329,10 +329,10 @@ class Helper:
         self.log.close()
 
 
-def _start_router(endpoint: str, logdir: Path) -> tuple[subprocess.Popen[bytes], IO[bytes]]:
+def _start_router(endpoint: str, logdir: Path, rt_priority: int) -> tuple[subprocess.Popen[bytes], IO[bytes]]:
     log = open(logdir / "router.log", "wb")  # noqa: SIM115 - closed by the caller
-    p = subprocess.Popen([sys.executable, "-m", "rov.cli", "router", "--listen", endpoint], cwd=ROOT, stdout=log,
-                         stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    argv = [sys.executable, "-m", "rov.cli", "router", "--listen", endpoint, "--rt-priority", str(rt_priority)]
+    p = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     deadline = time.monotonic() + 60.0
     while b"zenoh router listening on" not in (logdir / "router.log").read_bytes():
         if p.poll() is not None or time.monotonic() > deadline:
@@ -365,7 +365,7 @@ def run_measurement(a: argparse.Namespace, work: Path) -> dict[str, Any]:
     scenario = prepare_scenario(Path(a.scenario), a.rate_hz, a.minutes, work)
     endpoint = free_endpoint()
     me = [sys.executable, str(Path(__file__).resolve()), "--connect", endpoint]
-    router, router_log = _start_router(endpoint, logdir)
+    router, router_log = _start_router(endpoint, logdir, a.rt_priority)
     helpers: list[Helper] = []
     run: subprocess.Popen[bytes] | None = None
     procs: list[Any] = []  # --launch services: the four services
@@ -384,19 +384,22 @@ def run_measurement(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         pinger.wait_for(READY, 60.0)
         if a.launch == "rov-run":
             argv = [sys.executable, "-m", "rov.cli", "run", str(scenario), "--realtime", "1", "--connect", endpoint,
-                    "--out", str(work / "run"), "--no-plot", "--vehicle", a.vehicle]  # fmt: skip
+                    "--out", str(work / "run"), "--no-plot", "--vehicle", a.vehicle,
+                    "--rt-priority", str(a.rt_priority)]  # fmt: skip
             run = subprocess.Popen(argv, cwd=ROOT, stdout=run_log, stderr=subprocess.STDOUT, start_new_session=True)
         else:
             from rov.runner import service_commands
             from rov.supervisor import spawn
 
             (work / "run").mkdir(exist_ok=True)
-            cmds = service_commands(str(scenario), endpoint, a.vehicle, None, 1.0, work / "run")
+            cmds = service_commands(str(scenario), endpoint, a.vehicle, None, 1.0, work / "run",
+                                    rt_priority=a.rt_priority)  # fmt: skip
             procs = [spawn(n, argv, logdir) for n, argv in cmds.items()]
             run = next(p.popen for p in procs if p.name == "verdandi")  # it ends the run
         print(f"latency: {Path(a.scenario).name} at {a.rate_hz:g} Hz real time, router {endpoint}, "
               f"{a.launch}; waiting for the first tick", flush=True)  # fmt: skip
         observer.wait_for(FIRST_TICK, START_TIMEOUT_S, also_alive=run)
+        (work / "scheduling.json").write_text(json.dumps(scheduling(endpoint)))
         t0 = time.monotonic()
         end = t0 + 60.0 * a.minutes
         next_say = t0 + 60.0
@@ -435,7 +438,30 @@ def load_raw(work: Path, ended_early: str | None = None) -> dict[str, Any]:
         "summary": json.loads(summary_path.read_text()) if summary_path.exists() else None,
         "ended_early": ended_early,
         "scenario": str(next(work.glob("*hz.yaml"), work)),
+        "scheduling": json.loads(sched.read_text()) if (sched := work / "scheduling.json").exists() else {},
     }
+
+
+def scheduling(endpoint: str) -> dict[str, str]:
+    """How the kernel schedules each process of the run (found by the endpoint on its command line), read
+    once stepping has begun: 'fifo 20' or 'other', so a figure says what it was taken under."""
+    from common.realtime import scheduling_of
+
+    names = {"rov.cli router": "router", **{f"services.{m}": m.split("_")[0] for m in
+             ("verdandi_sim", "njord_control", "frigg_autonomy", "vslam_obstacles")}}  # fmt: skip
+    out: dict[str, str] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            name = next((n for m, n in names.items() if f"-m {m} " in cmd and endpoint in cmd), None)
+            if name is not None:
+                policy, prio = scheduling_of(int(d.name))
+                out[name] = f"{policy} {prio}" if prio else policy
+        except (OSError, ValueError):  # a process that ended meanwhile
+            continue
+    return dict(sorted(out.items()))
 
 
 # ---------------------------------------------------------------- the figures
@@ -486,6 +512,7 @@ def analyse(raw: dict[str, Any], vehicle: str, rate_hz: float, minutes: float) -
         "run_end": _run_end(raw["summary"]),
         "undecodable": raw["observed"].get("undecodable", 0),
         "machine": {"cpus": os.cpu_count(), "loadavg_end": os.getloadavg()},
+        "scheduling": raw.get("scheduling", {}),
     }
 
 
@@ -597,12 +624,16 @@ def report(f: dict[str, Any]) -> str:
     if f.get("run_end"):
         lines.append(f"run ended: {f['run_end']} (stopped by the bench after the window)")
     load = f["machine"]["loadavg_end"]
+    if f.get("scheduling"):
+        lines.append("scheduling: " + ", ".join(f"{n} {p}" for n, p in f["scheduling"].items()))
     lines.append(f"machine: {f['machine']['cpus']} CPUs, load average at the end {load[0]:.2f} {load[1]:.2f} "
                  f"{load[2]:.2f}")  # fmt: skip
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
+    from common.realtime import DEFAULT_RT_PRIORITY, rt_priority_arg
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--minutes", type=float, default=10.0, help="stepping time measured (default 10)")
     ap.add_argument("--rate-hz", type=float, default=20.0, help="step rate (sim.step_s = 1 / rate; default 20)")
@@ -620,6 +651,14 @@ def main(argv: list[str] | None = None) -> int:
         default="publisher",
         help="whose zenoh timestamps the verdict uses: each publisher's own put (ROV_ZENOH_TIMESTAMPS for every "
         "process; default) or the router's on arrival",
+    )
+    ap.add_argument(
+        "--rt-priority",
+        type=rt_priority_arg,
+        default=DEFAULT_RT_PRIORITY,
+        metavar="N",
+        help=f"SCHED_FIFO priority of the router, Verdandi and Njord (`rov run --rt-priority`; default "
+        f"{DEFAULT_RT_PRIORITY}); 0: all at normal priority",
     )
     ap.add_argument("--json", metavar="OUT", help="also write the figures to this file")
     ap.add_argument("--keep", action="store_true", help="keep the working directory (logs, raw stamps)")

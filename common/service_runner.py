@@ -38,6 +38,7 @@ from common.lockstep import (
     step_too_far,
 )
 from common.messages import LOCKSTEP_PEERS, PUBLISHED_EVENT, VERDANDI, Ack, Clock, Event, Message, Part, key
+from common.realtime import add_rt_priority_arg, use_rt_priority
 from common.service import AnyService, ClockOwner, Input, Outbox, Service, StepInputs, interface
 from common.session import (
     ALIVE,
@@ -91,6 +92,7 @@ def parser(cls: AnyService, prog: str) -> argparse.ArgumentParser:
     if issubclass(cls, ClockOwner):
         add_clock_arguments(p)
     add_zenoh_args(p)
+    add_rt_priority_arg(p)
     p.add_argument(
         "--interface",
         action="store_true",
@@ -135,6 +137,7 @@ def run(cls: AnyService, argv: list[str] | None = None, prog: str | None = None)
         return 0
     log = setup_logging(cls.NAME)
     profile_if_asked(cls.NAME, log)
+    use_rt_priority(args.rt_priority, log)  # before zenoh's threads start: they inherit it
     try:
         node, scenario = start_node(cls.NAME, args, log)
     except StartError as exc:

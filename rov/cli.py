@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from common.cli_types import positive_float
+from common.realtime import DEFAULT_RT_PRIORITY, add_rt_priority_arg, rt_priority_arg, use_rt_priority
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
@@ -30,7 +31,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
             return 2
     code, _ = run_mission(
         a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle or "minerva",
-        plot=not a.no_plot, gui=a.gui, secure=a.secure,
+        plot=not a.no_plot, gui=a.gui, secure=a.secure, rt_priority=a.rt_priority,
     )
     return code
 
@@ -47,8 +48,9 @@ def _cmd_run_fleet(a: argparse.Namespace) -> int:
         why = "--fleet FILE names the scenarios and vehicle ids itself: give no SCENARIO and no --vehicles with it"
     elif a.vehicle is not None:
         why = "--vehicle is one vehicle's id: a fleet takes --vehicles ID,ID,... (one per scenario)"
-    elif a.gui is not None or a.secure is not None:
-        why = f"{'--gui' if a.gui is not None else '--secure'} is not supported for a fleet (several vehicles) yet"
+    elif a.gui is not None or a.secure is not None or a.rt_priority:
+        opt = "--gui" if a.gui is not None else "--secure" if a.secure is not None else "--rt-priority"
+        why = f"{opt} is not supported for a fleet (several vehicles) yet"
     if why:
         print(f"error: {why}", file=sys.stderr)
         return 2
@@ -162,6 +164,7 @@ def _cmd_router(a: argparse.Namespace) -> int:
         zenoh.init_log_from_env_or(SECURE_ROUTER_LOG)
     else:
         zenoh.init_log_from_env_or("error")
+    use_rt_priority(a.rt_priority, log)
     if a.standby:
         log.info("standby: waiting for SIGUSR1 to open the router on %s", ", ".join(a.listen or ["its config's"]))
         if not _wait_for_go(log):
@@ -323,6 +326,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="every process on its own identity, access rules enforced by the router: a new configuration with "
         "TLS in OUT/security, or the one in DIR (rov secure init; docs/security.md)",
     )
+    r.add_argument(
+        "--rt-priority",
+        nargs="?",
+        type=rt_priority_arg,
+        const=DEFAULT_RT_PRIORITY,
+        default=0,
+        metavar="N",
+        help=f"real time: the router, Verdandi and Njord at SCHED_FIFO priority N (default {DEFAULT_RT_PRIORITY}; "
+        "needs root or CAP_SYS_NICE), so Frigg's and VSLAM's work never delays a thruster command (docs/deployment.md)",
+    )
     r.set_defaults(func=_cmd_run)
 
     c = sub.add_parser("check", help="run scenarios; exit 0 only if every expectation of every one holds")
@@ -386,6 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--standby", action="store_true", help="start, then wait for SIGUSR1 before listening")
     ro.add_argument("--config", metavar="FILE", help="a router configuration from `rov secure init` (JSON5); "
                     "--listen overrides its endpoints")  # fmt: skip
+    add_rt_priority_arg(ro)
     ro.add_argument("--vehicle", default="minerva", help=argparse.SUPPRESS)
     ro.add_argument("--connect-timeout-s", type=float, default=30.0, help=argparse.SUPPRESS)
     ro.set_defaults(func=_cmd_router)

@@ -432,11 +432,13 @@ def run_mission(
     plot: bool = True,
     gui: str | None = None,
     secure: str | None = None,
+    rt_priority: int = 0,
 ) -> tuple[int, dict[str, object] | None]:
     """Run one mission; return (exit code, summary). ``gui``: also start the operator station (rov gui) on
     this HOST:PORT; it is not supervised (no restarts) and stops with the run. ``secure``: every process on
     its own identity through a router that denies by default (docs/security.md): "" writes a fresh
-    configuration (TLS on) into DIR/security, a path uses that configuration (checked first)."""
+    configuration (TLS on) into DIR/security, a path uses that configuration (checked first).
+    ``rt_priority``: SCHED_FIFO at this priority for the sensor-to-thruster path (:data:`RT_PATH`), 0: none."""
     say = (lambda *_a: None) if quiet else (lambda *a: print(*a, flush=True))
     try:
         scenario: Scenario = load_scenario(scenario_path, seed)
@@ -489,7 +491,7 @@ def run_mission(
     sup = Supervisor(logdir, policy, FaultPlan.from_events(scenario.events), monitor.note_process_fault, say, t_start)
     try:
         if connect is None:
-            endpoint = _start_router(sup, sec, endpoint, logdir, say)
+            endpoint = _start_router(sup, sec, endpoint, logdir, say, rt_priority)
         say(f"rov run: scenario {scenario.name} (seed {scenario.seed}), router {endpoint}, output {out}"
             + (f", secured by {sec}" if sec is not None else ""))
         # a Python router can take many seconds to start on a loaded machine; its death ends the wait at once
@@ -500,7 +502,8 @@ def run_mission(
         clock_sub = attach_clock(session, vehicle, sup.on_clock, sup.on_final_clock)
         if gui is not None:  # before the services, so the page sees the first plan
             gui_proc = start_gui(gui, endpoint, vehicle, logdir, say, _identity(sec, OPERATOR))
-        for name, argv in service_commands(scenario_path, endpoint, vehicle, seed, realtime, out, sec).items():
+        for name, argv in service_commands(scenario_path, endpoint, vehicle, seed, realtime, out, sec,
+                                          rt_priority).items():
             sup.start(name, argv)
         limit = wall_timeout_s or max(120.0, 4.0 * scenario.limits.sim_time_s / (realtime or 1.0))
         last_print = 0.0
@@ -578,12 +581,15 @@ _ROUTER_LISTENING = b"zenoh router listening on"
 _PORT_TAKEN = b"Address already in use"
 
 
-def _start_router(sup: Supervisor, sec: Path | None, endpoint: str, logdir: Path, say: Callable[..., None]) -> str:
+def _start_router(
+    sup: Supervisor, sec: Path | None, endpoint: str, logdir: Path, say: Callable[..., None], rt_priority: int = 0
+) -> str:
     """Start our router and wait until it listens; return its endpoint. Without this wait a run whose port was
     taken in the meantime would connect its services to the other process's router (another run's: the data of
     two runs would cross on one router). A taken port gets a new free one, up to ROUTER_PORT_TRIES times; any
     other early exit is left to the supervisor (restarts, then exit 4) and the client's connect, as before."""
     router_cfg = ["--config", str(sec / "router.json5")] if sec is not None else []
+    router_cfg += ["--rt-priority", str(rt_priority)]
     log_path = logdir / f"{ROUTER}.log"
     for attempt in range(1, ROUTER_PORT_TRIES + 1):
         offset = log_path.stat().st_size if log_path.exists() else 0
@@ -629,19 +635,28 @@ def start_gui(
     return proc
 
 
+#: the processes on the sensor-to-thruster path, which `rov run --rt-priority` puts on SCHED_FIFO (with the
+#: router): Verdandi's sensors go to Njord and its command comes back. Frigg (planning, which can take tens of
+#: milliseconds) and VSLAM stay at normal priority: a replan must never delay a thruster command.
+RT_PATH = ("verdandi", "njord")
+
+
 def service_commands(
     scenario_path: str, endpoint: str, vehicle: str, seed: int | None, realtime: float | None, out: Path,
-    sec: Path | None = None,
+    sec: Path | None = None, rt_priority: int = 0,
 ) -> dict[str, list[str]]:
     """Each service's command line; a restart runs the same one. Only Verdandi reads the scenario file (the
     others fetch it from its queryable); Frigg journals its mission state under ``out/frigg-state``, tagged
-    with this run's id, so a restarted Frigg resumes this run and never another's."""
+    with this run's id, so a restarted Frigg resumes this run and never another's. Every service is told its
+    scheduling (``rt_priority`` for :data:`RT_PATH`, normal for the others), so a ``ROV_RT_PRIORITY`` in the
+    environment cannot put Frigg's planning ahead of the control loop."""
     common = ["--connect", endpoint, "--vehicle", vehicle]
     run_id = uuid.uuid4().hex
     seed_args = ["--seed", str(seed)] if seed is not None else []
     cmds = {}
     for name, module in SERVICE_MODULES.items():
         argv = [sys.executable, "-m", module, *seed_args, *common]
+        argv += ["--rt-priority", str(rt_priority if name in RT_PATH else 0)]
         argv += ["--zenoh-config", str(_identity(sec, name))] if sec is not None else []
         if name == "verdandi":
             argv += ["--scenario", scenario_path, "--exit-on-finish"]
