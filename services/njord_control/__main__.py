@@ -145,10 +145,12 @@ class Njord(Service):
                 self.manual = None
             res = self._control(x.k, sensors)
             rejected = dict(self.ctl.observer.rejected)
+        # the command first: in real time it is the one output a step waits for (Verdandi's sensors to
+        # thrusters, bench/latency.py), and each put before it adds its encode and put to that path
+        out.publish(ThrusterCommand(step=x.k, t_s=t, rpm=res.rpm, saturated=res.saturated, mode=res.mode))
         nav = res.nav
         if nav is not None:
             out.publish(_nav_message(x.k, t, nav))
-        out.publish(ThrusterCommand(step=x.k, t_s=t, rpm=res.rpm, saturated=res.saturated, mode=res.mode))
         active = _active_alarms(res)
         out.publish(
             NjordStatus(
