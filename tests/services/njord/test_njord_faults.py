@@ -141,3 +141,18 @@ def test_a_restarted_verdandi_reinitialises_the_controller_and_other_returns_do_
                                                                     "yaw_rate", "surge", "sway"), True))  # fmt: skip
     assert abs(nav.north - (S0.north + 40.0)) < 0.3 and abs(nav.depth - 20.0) < 0.1
     assert njord.ctl.hold is not None and abs(njord.ctl.hold.north - (S0.north + 40.0)) < 0.3
+
+
+def test_the_thruster_command_is_the_first_thing_a_step_puts():
+    """In real time a step's command is what Verdandi waits for: nothing is encoded and put before it."""
+    loop = Loop(SC)
+    for k in range(3):
+        o = loop.sim.outputs()
+        loop.inbox.put("sensors", k, o.sensors)
+        sent: list[Any] = []
+        clock = Clock(step=k, t_s=o.sensors.t_s, dt_s=loop.sim.dt, lockstep=True)
+        out = Outbox(sent.append)
+        loop.njord.step(StepInputs(k, clock, loop.inbox, loop.inputs), out)
+        assert isinstance(sent[0], ThrusterCommand) and out.published[0] == "thrusters"
+        assert {type(m).__name__ for m in sent[1:]} >= {"NjordStatus"}
+        loop.sim.advance(tuple(sent[0].rpm))
