@@ -218,8 +218,11 @@ def observe(endpoint: str, vehicle: str, out: Path) -> int:
 
 def ping(endpoint: str, rate_hz: float, out: Path) -> int:
     """The baseline's pinger: a 64-byte put on PING_KEY every period; the round trip of each pong. Written to
-    ``out`` as [[send monotonic ns, rtt ns or -1 if lost], ...] once signalled."""
+    ``out`` as [[send monotonic ns, rtt ns or -1 if lost], ...] once signalled. Same QoS as the services
+    (BLOCK, express): a batched ping among express traffic waited for its batch (RTT p50 0.7 -> 2.1 ms)."""
     import zenoh
+
+    from common.session import EXPRESS
 
     stop = _until_signalled()
     session = _open(endpoint)
@@ -234,7 +237,7 @@ def ping(endpoint: str, rate_hz: float, out: Path) -> int:
             rtt[seq] = t - t0
 
     sub = session.declare_subscriber(PONG_KEY, on_pong)
-    pub = session.declare_publisher(PING_KEY, congestion_control=zenoh.CongestionControl.BLOCK)  # as the services
+    pub = session.declare_publisher(PING_KEY, congestion_control=zenoh.CongestionControl.BLOCK, express=EXPRESS)
     print(READY, flush=True)
     period, start, seq = 1.0 / rate_hz, time.monotonic(), 0
     while not stop.wait(max(0.0, start + seq * period - time.monotonic())):
@@ -253,9 +256,11 @@ def pong(endpoint: str) -> int:
     """The baseline's echo: every ping back on PONG_KEY from zenoh's callback, as a service's handler would."""
     import zenoh
 
+    from common.session import EXPRESS
+
     stop = _until_signalled()
     session = _open(endpoint)
-    pub = session.declare_publisher(PONG_KEY, congestion_control=zenoh.CongestionControl.BLOCK)
+    pub = session.declare_publisher(PONG_KEY, congestion_control=zenoh.CongestionControl.BLOCK, express=EXPRESS)
     sub = session.declare_subscriber(PING_KEY, lambda sample: pub.put(sample.payload))
     print(READY, flush=True)
     stop.wait()

@@ -107,6 +107,12 @@ RECONNECT_RETRY = '{"period_init_ms": 100, "period_max_ms": 500, "period_increas
 LINK_LEASE_MS = 1000
 
 
+#: every publisher is express: zenoh sends each sample at once instead of holding it to batch it with the
+#: link's next ones. Every sample here is a step's message that some process is waiting for, so batching only
+#: delays it: bench/latency.py, 1 min at 20 Hz with --rt-priority, sensor-to-thruster p99 3.27 / 3.32 ms
+#: batched, 1.54 / 1.42 ms express; the lockstep full mission is unchanged (46.2 / 47.2x against 43.3 / 51.5x)
+EXPRESS = True
+
 #: set (not "0"): every session stamps its own puts (zenoh's ``timestamping/enabled``; a router stamps what
 #: arrives unstamped anyway). bench/latency.py sets it to time Verdandi's put to Njord's put on the
 #: publishers' own clocks; off by default, since a stamp is 24 bytes more on every sample
@@ -341,9 +347,9 @@ class Node:
 
     def publisher(self, model: type[M], service: str | None = None) -> Publisher[M]:
         """A put function for ``model``'s topic. Congestion control BLOCK: in this system a lost
-        command or tick is a bug, never an acceptable drop."""
+        command or tick is a bug, never an acceptable drop. Express (:data:`EXPRESS`)."""
         ke = self.key(model, service)
-        pub = self.session.declare_publisher(ke, congestion_control=zenoh.CongestionControl.BLOCK)
+        pub = self.session.declare_publisher(ke, congestion_control=zenoh.CongestionControl.BLOCK, express=EXPRESS)
         self._decl.append(pub)
         return Publisher(self, ke, pub)
 

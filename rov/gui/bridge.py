@@ -24,7 +24,7 @@ import zenoh
 
 from common.codec import DecodeError, decode, encode, unpack_carried
 from common.messages import OPERATOR, Event, ManualCommand, key, model_for_key
-from common.session import ALIVE, IDENTITY, SCENARIO_KEY, config_from_args
+from common.session import ALIVE, EXPRESS, IDENTITY, SCENARIO_KEY, config_from_args
 from rov.gui.state import topic_of
 
 log = logging.getLogger("gui")
@@ -69,7 +69,7 @@ class LiveBridge:
         if commands:
             self.manual_identity(True)
             self._manual_pub = self.session.declare_publisher(
-                key(ManualCommand, self.vehicle), congestion_control=zenoh.CongestionControl.BLOCK
+                key(ManualCommand, self.vehicle), congestion_control=zenoh.CongestionControl.BLOCK, express=EXPRESS
             )
         threading.Thread(target=self._fetch_scenario, name="gui-scenario", daemon=True).start()
 
