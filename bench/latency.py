@@ -451,9 +451,9 @@ def scheduling(endpoint: str) -> dict[str, str]:
     """How the kernel schedules each process of the run (found by the endpoint on its command line), read
     once stepping has begun: 'fifo 20' or 'other', so a figure says what it was taken under."""
     from common.realtime import scheduling_of
+    from rov.runner import ROUTER, SERVICE_MODULES
 
-    names = {"rov.cli router": "router", **{f"services.{m}": m.split("_")[0] for m in
-             ("verdandi_sim", "njord_control", "frigg_autonomy", "vslam_obstacles")}}  # fmt: skip
+    names = {"rov.cli router": ROUTER, **{module: name for name, module in SERVICE_MODULES.items()}}
     out: dict[str, str] = {}
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():

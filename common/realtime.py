@@ -20,7 +20,7 @@ import logging
 import os
 from pathlib import Path
 
-#: the environment variable giving ``--rt-priority`` its default (docker-compose sets it per service)
+#: the environment variable giving ``--rt-priority`` its default (for a deployment started by hand, per service)
 RT_PRIORITY_ENV = "ROV_RT_PRIORITY"
 #: SCHED_FIFO priorities Linux accepts for a user thread
 RT_PRIORITY_MAX = 99
@@ -81,15 +81,14 @@ def apply_rt_priority(priority: int) -> str | None:
     return None
 
 
-def use_rt_priority(priority: int, log: logging.Logger) -> bool:
+def use_rt_priority(priority: int, log: logging.Logger) -> None:
     """``--rt-priority`` at a program's start, before zenoh's threads exist (they inherit it): logged either
-    way; a refusal is a warning and the program goes on at normal priority. True if applied."""
+    way; a refusal is a warning and the program goes on at normal priority."""
     why = apply_rt_priority(priority)
     if why:
         log.warning("--rt-priority %d not applied, normal scheduling: %s", priority, why)
     elif priority:
         log.info("SCHED_FIFO priority %d on every thread", priority)
-    return priority > 0 and why is None
 
 
 def scheduling_of(pid: int) -> tuple[str, int]:
