@@ -218,7 +218,10 @@ def test_run_with_a_full_disk_says_so_writes_the_summary_and_exits_3(tmp_path):
         text=True,
         cwd=ROOT,
         timeout=300,
-        preexec_fn=lambda: _limit_file_size(100_000),  # the runner and every child: no file over 100 kB
+        # the runner and every child: no file over 400 kB. A 60 s run logs ~630 kB, in chunks of at most
+        # CHUNK_BYTES (1 MB) of JSON, ~210 kB zstd-compressed: the first full chunk fits, the run does not.
+        # (At 100 kB a fast run's first chunk of data did not fit: nothing was kept, by design.)
+        preexec_fn=lambda: _limit_file_size(400_000),
     )
     assert "Traceback" not in p.stderr, p.stderr
     assert p.returncode == 3 == runner.EXIT_OUTPUT_FAILED, p.stdout + p.stderr
