@@ -133,7 +133,10 @@ def breadth_first_layered(task: Task, h: Heuristic, opt: SearchOptions) -> Searc
             parents.update(dict.fromkeys(nxt))
             flat.append((kids_all, ends))
         else:
-            kids_all, ends = [], []
+            # chunk by chunk, duplicates dropped per chunk too (states of earlier chunks are known by then, so
+            # the first occurrences and their order are the whole layer's): the clock is read between chunks
+            # and no step after the last read is a whole layer's (the dedup of 7 M successors took ~1 s)
+            kids_all, ends, nxt = [], [], []
             for lo in range(0, len(layer), LAYER_CHUNK):
                 if lo and clock() > deadline:
                     return SearchResult(False, [], expanded - len(layer) + lo, generated, 0, "time limit")
@@ -143,8 +146,9 @@ def breadth_first_layered(task: Task, h: Heuristic, opt: SearchOptions) -> Searc
                 ends += [base + e for e in part_ends]
                 kids_all += part
                 generated += len(part)
-            nxt = list(filterfalse(known, dict.fromkeys(kids_all)))
-            parents.update(dict.fromkeys(nxt))
+                new = list(filterfalse(known, dict.fromkeys(part)))
+                parents.update(dict.fromkeys(new))
+                nxt += new
             flat.append((kids_all, ends))
         layers.append(nxt)
         layer = nxt

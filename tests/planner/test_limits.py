@@ -391,17 +391,24 @@ def test_pure_breadth_first_reads_the_clock_within_wide_layers():
     so the limit is not overrun by a whole layer."""
     task = trap()
     sizes: list[int] = []
+    took: list[float] = []
     expand = task.expand_layer
 
     def counting(layer, ends=None):
         sizes.append(len(layer))
-        return expand(layer, ends)
+        t = time.perf_counter()
+        try:
+            return expand(layer, ends)
+        finally:
+            took.append(time.perf_counter() - t)
 
     task.expand_layer = counting  # type: ignore[method-assign]
-    t0 = time.perf_counter()
     r = plan_task(task, "breadth_first", "blind", time_limit_s=1.0, backend=PureBackend())
-    assert r.limit == "time" and time.perf_counter() - t0 < 2.5
+    assert r.limit == "time"
     assert max(sizes) <= search_mod.LAYER_CHUNK < r.expanded
+    # the overrun is at most the chunk in hand (and the bookkeeping around it), not a layer: measured against
+    # the slowest chunk of this very run, so a loaded machine slows both sides (a fixed 2.5 s bound flaked)
+    assert r.search_time_s < 1.0 + max(took) + 0.5, (r.search_time_s, max(took))
 
 
 @settings(max_examples=100, deadline=None)
