@@ -7,6 +7,10 @@ per step spent encoding and putting, decoding and in handlers, waiting for input
 the process's CPU per step. A second table gives every process's CPU per step, the router's and the
 runner's (this process: the recorder, the monitor) included, since on two cores lockstep is CPU-bound: the
 wall per step is about the whole CPU per step over the cores, and CPU figures move less with the load.
+Second baseline, measured beside every run (interleaved, so both see the same machine): the lockstep floor
+(bench/lockstep_floor.py), the stack's samples of a step through a router with no work in any process. The
+stack's factor is printed as a fraction of it: what the services' work and per-sample handling cost on top
+of moving the samples at all. ``--floor-steps 0`` skips it.
 Targets on a 2-core machine: transit_demo at >= 20x real time (foundation issue); the full mission of
 thesis 7.4.1 (thesis_7_4_1_full_mission: mapping, charging, sampling, obstacle avoidance) at >= 70x
 (issue 17; issue 7 asked 30x), since CI and campaigns run whole scenario libraries in lockstep. Both run by
@@ -27,6 +31,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(ROOT / "bench"))
+import lockstep_floor  # noqa: E402
+
 from common.session import StepCosts  # noqa: E402
 from rov.runner import run_mission  # noqa: E402
 
@@ -38,11 +45,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("scenarios", nargs="*", default=[str(p) for p in DEFAULT])
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--floor-steps", type=int, default=3000, help="steps of the floor beside each run; 0: none")
     a = ap.parse_args()
     ok = True
     for path in a.scenarios:
-        rtf, wall, start, sim, costs, cpus = [], [], [], 0.0, [], []
+        rtf, wall, start, sim, costs, cpus, floors = [], [], [], 0.0, [], [], []
         for i in range(a.runs):
+            if a.floor_steps > 0:
+                floors.append(lockstep_floor.measure(a.floor_steps))
             with tempfile.TemporaryDirectory() as d:
                 before = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
                 code, s = run_mission(path, d, quiet=True, plot=False)  # figures are not part of the ratio
@@ -69,6 +79,17 @@ def main() -> int:
             f"whole run incl. start-up {statistics.median(wall):.1f} s, start-up {statistics.median(start):.1f} s"
             f"{verdict}"
         )
+        if floors:
+            fl = statistics.median(f["rtf"] for f in floors)
+            fcpu = statistics.median(
+                f["actors_cpu_ms_per_step"] + f["router_cpu_ms_per_step"] + f["recorder_cpu_ms_per_step"]
+                for f in floors
+            )
+            print(
+                f"  lockstep floor beside it (the same samples, no work; bench/lockstep_floor.py): median {fl:.1f}x "
+                f"(min {min(f['rtf'] for f in floors):.1f}x, max {max(f['rtf'] for f in floors):.1f}x), "
+                f"CPU {fcpu:.3f} ms per step; the stack runs at {med / fl:.2f} of the floor"
+            )
         print(breakdown(costs, sim / med if med else None))
         print(cpu_table(cpus))
     return 0 if ok else 1

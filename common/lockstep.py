@@ -261,44 +261,76 @@ class PeerWatch:
 class ClockWatch:
     """Is Verdandi's next tick overdue? (peer side). In real time a tick is due every period, so silence
     counts from the last tick (the timeout is at least three periods, for slow real-time factors). In
-    lockstep Verdandi legitimately waits for the slowest peer, so silence counts only from the moment every
-    lockstep peer has acked the newest tick: from then on the next tick is Verdandi's to send. Armed by
-    the first tick, disarmed by a final one."""
+    lockstep Verdandi legitimately waits for the slowest peer, so silence counts from this service's own ack
+    of the newest tick, and a slow peer is told apart from a lost Verdandi by asking Verdandi: once the
+    silence reaches :data:`ASK_SHARE` of the timeout, :meth:`ask_due` says to query Verdandi's lockstep state
+    (common.messages.LockstepWait), and an answer that it still waits for acks of this step restarts the
+    silence (:meth:`waiting`). A hung or dead Verdandi does not answer, and the alarm comes one timeout after
+    the ack. (Issue 17: the peers used to watch every other peer's ack for this, three routed samples a step.)
+    Armed by the first tick, disarmed by a final one."""
 
-    def __init__(self, timeout_s: float, peers: Iterable[str]) -> None:
+    #: share of the timeout after which a silent Verdandi is asked, and between two questions
+    ASK_SHARE = 0.4
+
+    def __init__(self, timeout_s: float) -> None:
         self.timeout_s = timeout_s
-        self.peers = tuple(peers)
         self.armed = False
         self.lockstep = True
         self.step: int | None = None
         self.at: float | None = None
         self.period: float | None = None
-        self._acks: dict[str, tuple[int, float]] = {}
+        #: (step, when) of this service's first ack of its newest acked step
+        self._acked: tuple[int, float] | None = None
+        #: (step, when) of Verdandi's newest answer that it waits for that step's acks
+        self._waiting: tuple[int, float] | None = None
+        self._asked_at: float | None = None
 
     def tick(self, step: int, lockstep: bool, now: float, final: bool = False) -> None:
         if self.at is not None and self.step is not None and step == self.step + 1:
             gap = now - self.at
             self.period = gap if self.period is None else 0.9 * self.period + 0.1 * gap
         self.step, self.at, self.lockstep, self.armed = step, now, lockstep, not final
+        self._asked_at = None
 
     def restart(self) -> None:
         """A new Verdandi: no period or acks of the old run count."""
         self.step = self.at = self.period = None
-        self._acks.clear()
+        self._acked = self._waiting = self._asked_at = None
 
-    def ack(self, service: str, step: int, now: float) -> None:
-        old = self._acks.get(service)
-        if old is None or step >= old[0]:
-            self._acks[service] = (step, old[1] if old is not None and old[0] == step else now)
+    def ack(self, step: int, now: float) -> None:
+        """This service acked ``step`` (a re-published ack does not move the moment)."""
+        old = self._acked
+        if old is None or step > old[0]:
+            self._acked = (step, now)
+
+    def waiting(self, step: int, now: float) -> None:
+        """Verdandi answered that it is waiting for the acks of ``step``."""
+        if self._waiting is None or step >= self._waiting[0]:
+            self._waiting = (step, now)
 
     def owed_since(self) -> float | None:
-        """Since when the next tick is Verdandi's to send (None: it is waiting for a peer, or unarmed)."""
+        """Since when the next tick is Verdandi's to send (None: this service has not acked, or unarmed)."""
         if not self.armed or self.at is None or self.step is None:
             return None
         if not self.lockstep:
             return self.at
-        times = [self._acks[p][1] for p in self.peers if p in self._acks and self._acks[p][0] >= self.step]
-        return max(times) if len(times) == len(self.peers) else None
+        if self._acked is None or self._acked[0] < self.step:
+            return None
+        since = max(self.at, self._acked[1])
+        if self._waiting is not None and self._waiting[0] >= self.step:
+            since = max(since, self._waiting[1])
+        return since
+
+    def ask_due(self, now: float) -> bool:
+        """Lockstep: whether to ask Verdandi now if it is waiting for a peer (notes the question)."""
+        since = self.owed_since()
+        if not self.lockstep or since is None:
+            return False
+        gap = self.ASK_SHARE * self.timeout_s
+        if now - since < gap or (self._asked_at is not None and now - self._asked_at < gap):
+            return False
+        self._asked_at = now
+        return True
 
     def overdue(self, now: float) -> float | None:
         """The silence so far when it exceeds the timeout, else None."""

@@ -235,6 +235,21 @@ class InjectReply(Message):
     queued_at_step: int | None = None
 
 
+#: Queryable of the lockstep clock's state: a peer whose ack is out and that hears no tick asks whether
+#: Verdandi is still waiting for another peer (common.lockstep.ClockWatch); no payload, the reply is a
+#: LockstepWait as JSON.
+LOCKSTEP_KEY = "rov/{vehicle}/verdandi/lockstep"
+
+
+class LockstepWait(Message):
+    """What Verdandi's lockstep loop is doing: the step in flight and the inputs it still waits for (empty:
+    it has them all and is stepping)."""
+
+    KEY: ClassVar[str] = LOCKSTEP_KEY
+    step: int = Field(ge=0)
+    waiting_for: list[str] = Field(default_factory=list, max_length=64)
+
+
 # ---------------------------------------------------------------- Njord (control)
 
 
@@ -487,6 +502,7 @@ MODELS: tuple[type[Message], ...] = (
     BatteryState,
     TargetDetection,
     InjectReply,
+    LockstepWait,
     # Njord
     ThrusterCommand,
     NavEstimate,

@@ -28,6 +28,7 @@ from typing import Any
 from common.messages import (
     FRIGG_GOAL_KEY,
     INJECT_KEY,
+    LOCKSTEP_KEY,
     MODELS,
     NJORD_MODE_KEY,
     OPERATOR,
@@ -117,15 +118,16 @@ def service_grants(cls: Any) -> Grants:
     publish = [o.key(ANY) for o in cls.OUTPUTS] + [key(Event, ANY, name)]
     publish.append(key(Clock, ANY) if owner else key(Ack, ANY, name))
     subscribe = [i.key(ANY) for i in cls.all_inputs()] + [key(Event, ANY, s) for s in watched_services(cls)]
-    if not owner:
-        subscribe.append(key(Ack, ANY, ANY))  # the watcher's stray-ack check
-    query = [k.format(vehicle=ANY) for k in cls.ASKS] + ([] if owner else [SCENARIO_T.format(vehicle=ANY)])
+    # peers: the scenario fetch and the clock watch's question (common.lockstep.ClockWatch)
+    query = [k.format(vehicle=ANY) for k in cls.ASKS]
+    query += [] if owner else [SCENARIO_T.format(vehicle=ANY), LOCKSTEP_KEY.format(vehicle=ANY)]
+    serve = [q.key.format(vehicle=ANY) for q in cls.QUERIES] + ([LOCKSTEP_KEY.format(vehicle=ANY)] if owner else [])
     return Grants(
         identity=name,
         publish=_uniq(publish),
         subscribe=_uniq(subscribe),
         query=_uniq(query),
-        serve=_uniq(q.key.format(vehicle=ANY) for q in cls.QUERIES),
+        serve=_uniq(serve),
         tokens=(ALIVE_T.format(vehicle=ANY, service=name), IDENTITY_T.format(vehicle=ANY, service=name, zid=ANY)),
         watch=(ALIVE_T.format(vehicle=ANY, service=ANY), IDENTITY_T.format(vehicle=ANY, service=ANY, zid=ANY)),
         about=cls.DESCRIPTION,

@@ -37,7 +37,19 @@ from common.lockstep import (
     TickVerdict,
     step_too_far,
 )
-from common.messages import LOCKSTEP_PEERS, PUBLISHED_EVENT, VERDANDI, Ack, Clock, Event, Message, Part, key
+from common.messages import (
+    LOCKSTEP_KEY,
+    LOCKSTEP_PEERS,
+    PUBLISHED_EVENT,
+    VERDANDI,
+    Ack,
+    Clock,
+    Event,
+    LockstepWait,
+    Message,
+    Part,
+    key,
+)
 from common.realtime import add_rt_priority_arg, use_rt_priority
 from common.service import AnyService, ClockOwner, Input, Outbox, Service, StepInputs, interface
 from common.session import (
@@ -230,8 +242,9 @@ class Watcher:
     last word (the ``published`` event) came before its token went stopped cleanly: no alarm.
 
     The clock (peers): no tick for ``faults.sensor_timeout_s`` wall seconds while one is due
-    (:class:`common.lockstep.ClockWatch`: in lockstep, only once every lockstep peer has acked the newest
-    tick, so a slow peer is never taken for a lost Verdandi), or Verdandi's token gone: the
+    (:class:`common.lockstep.ClockWatch`: in lockstep, counted from its own ack of the newest tick, and
+    Verdandi's lockstep queryable asked whether it waits for a slower peer, so a slow peer is never taken for
+    a lost Verdandi), or Verdandi's token gone: the
     ``sensors_lost`` alarm and :meth:`Service.on_clock_lost`; the next tick clears it and calls
     :meth:`Service.on_clock_back` before it is stepped. Ticks pass :class:`common.lockstep.TickGate`
     (identity, step window, re-sends, restarts) into :class:`common.lockstep.Ticks` for the step loop.
@@ -259,15 +272,12 @@ class Watcher:
         # the clock, in a peer
         self.gate = TickGate()
         self.ticks = Ticks()
-        self.clock = ClockWatch(self.faults.sensor_timeout_s, LOCKSTEP_PEERS)
+        self.clock = ClockWatch(self.faults.sensor_timeout_s)
         self.clock_lost = False
         self._restarted = False  # a restart seen; on_clock_back(True) is owed before the next step
         self._last_tick: Clock | None = None
         self._last_tick_at = 0.0
         self._old_run_until = 0.0
-        #: a peer's ack inputs by owner: delivered from the watcher's own ``ack/*`` subscription (it sees every
-        #: ack anyway, for the clock), so an ack is decoded once, not once per subscription (set by _wire)
-        self.ack_inputs: dict[str, Callable[[Message, str, str | None], None]] = {}
 
     # ------------------------------------------------------------------ wiring
     def start(self) -> None:
@@ -277,11 +287,6 @@ class Watcher:
         self.node.watch_liveliness(IDENTITY.format(vehicle=v, service="*", zid="*"), self._on_identity)
         for s in self.peers.services:
             self.node.subscribe(Event, self._on_event, key_expr=key(Event, v, s), with_source=True)
-        if not self.clock_owner:
-            # every other lockstep peer's acks (and any other ack that is an input), one subscription each: our
-            # own acks never come back through the router, :meth:`own_ack` notes them as they are published
-            for s in sorted((set(LOCKSTEP_PEERS) | set(self.ack_inputs)) - {self.node.service}):
-                self.node.subscribe(Ack, self._on_any_ack, key_expr=key(Ack, v, s), with_source=True)
         threading.Thread(target=self._poll_loop, name=f"{self.node.service}-watch", daemon=True).start()
 
     def sim_time(self) -> tuple[float, int | None]:
@@ -374,22 +379,33 @@ class Watcher:
             with self.lock:
                 self.peers.leaving(_owner(topic))
 
-    def _on_any_ack(self, msg: Ack, topic: str, source: str | None) -> None:
-        owner = _owner(topic)
-        deliver = self.ack_inputs.get(owner)
-        if deliver is not None:  # an ack that is also one of the service's inputs: one subscription for both
-            deliver(msg, topic, source)
-        if self._implausible(msg, owner, source):
-            return  # counted by the input's delivery where it is one; else not ours to count
-        with self.lock:
-            self.clock.ack(msg.service, msg.step, time.monotonic())
-
     def own_ack(self, ack: Ack) -> None:
-        """Our own ack, as it is published: counted for the clock watch like the others' (issue 17: a service
-        no longer receives its own acks back, three samples a step less for the stack)."""
-        if self.node.service in self.clock.peers:
+        """Our own ack, as it is published: from here the next tick is owed (or Verdandi waits for others)."""
+        if self.node.service in LOCKSTEP_PEERS:
             with self.lock:
-                self.clock.ack(ack.service, ack.step, time.monotonic())
+                self.clock.ack(ack.step, time.monotonic())
+
+    def _ask_clock(self) -> None:
+        """Ask Verdandi (its lockstep queryable) whether it still waits for a peer's acks; an answer that it does
+        restarts the silence. Asynchronous: the poll never blocks on it, and no answer is the finding."""
+        ke = LOCKSTEP_KEY.format(vehicle=self.node.vehicle)
+
+        def on_reply(reply: Any) -> None:
+            try:
+                if reply.ok is None:
+                    return
+                ans = LockstepWait.model_validate_json(reply.ok.payload.to_bytes())
+            except Exception as exc:  # a malformed answer proves nothing: the silence goes on
+                self.node.log.warning("unusable answer on %s: %s", ke, exc)
+                return
+            if ans.waiting_for:
+                with self.lock:
+                    self.clock.waiting(ans.step, time.monotonic())
+
+        try:
+            self.node.session.get(ke, on_reply, timeout=ClockWatch.ASK_SHARE * self.faults.sensor_timeout_s)
+        except Exception as exc:  # a closing session: the poll's next round decides
+            self.node.log.debug("could not ask %s: %s", ke, exc)
 
     def on_clock(self, msg: Clock, topic: str, source: str | None) -> None:
         """A tick (peer side): judged, then into the inbox and the step loop's queue."""
@@ -497,6 +513,10 @@ class Watcher:
                 return
             gone = VERDANDI in self.peers.lost() and not any(e.service == VERDANDI for e, _ in self._settling)
             silent = self.clock.overdue(now)
+            ask = not gone and silent is None and self.clock.ask_due(now)
+        if ask:
+            self._ask_clock()
+        with self.lock:
             if not gone and silent is None:
                 return
             self.clock_lost = True
@@ -528,9 +548,6 @@ def _wire(node: Node, svc: Service | ClockOwner, inbox: Inbox, watcher: Watcher)
     inputs = {i.name: i for i in svc.all_inputs()}
     for i in inputs.values():
         deliver = _deliver(svc, inbox, i, watcher)
-        if not watcher.clock_owner and i.model is Ack and not i.mail and i.service not in (None, "*"):
-            watcher.ack_inputs[i.service] = deliver  # the watcher's ack/* subscription delivers it
-            continue
         node.subscribe(i.model, deliver, service=i.service, with_source=True)
     for q in svc.QUERIES:
         node.serve(q.concrete(node.vehicle), getattr(svc, q.answer), getattr(svc, q.refuse))
@@ -670,6 +687,8 @@ class _ClockLoop:
         self.companions = _companions(inputs)
         self.outcome: list[int] = []
         self._published: list[str] = []
+        #: the lockstep step in flight and the inputs still missing, for the peers' question (LOCKSTEP_KEY)
+        self.waiting: tuple[int, list[str]] = (0, [])
         watcher.set_heartbeat(self.lockstep, None if self.lockstep else svc.dt / self.args.realtime)
 
     def tick(self, k: int, t: float, final: bool = False, reason: str = "", published: list[str] | None = None,
@@ -682,6 +701,17 @@ class _ClockLoop:
         """Step k again, exactly: its data as first published (or carried), then its tick."""
         self.rec.again(self.rec.sent)
         self.tick(k, t, published=list(self._published), carried=self.rec.parts)
+
+    #: what a step waits for before Verdandi has looked (the acks; their data is found missing as it looks)
+    inputs_of_step = tuple(f"ack/{s}" for s in LOCKSTEP_PEERS)
+
+    def answer_waiting(self, payload: bytes | None) -> LockstepWait:
+        """The peers' question (zenoh's thread): the step in flight and what it still waits for."""
+        k, late = self.waiting  # one tuple, replaced whole by the loop: read at once
+        return LockstepWait(step=k, waiting_for=late)
+
+    def refuse_waiting(self, why: str) -> LockstepWait:
+        return self.answer_waiting(None)  # the question has no input to refuse
 
     def peers_up(self) -> bool:
         peers = (*LOCKSTEP_PEERS, *self.args.also_wait)
@@ -708,6 +738,7 @@ class _ClockLoop:
         resend_at: float | None = None
         while True:
             late = self.inbox.wait_step(needs, self.companions, WATCH_POLL_S)
+            self.waiting = (k, late)
             if not late or self.node.stop.is_set():
                 return ""
             now = time.monotonic()
@@ -747,6 +778,7 @@ class _ClockLoop:
             self.tick(k, t, published=self._published, carried=self.rec.parts)
             t1 = now()
             if self.lockstep:
+                self.waiting = (k, list(self.inputs_of_step))
                 reason = self.wait_peers(k, t)
                 costs.wait_inputs += now() - t1
                 if node.stop.is_set():
@@ -795,6 +827,7 @@ class _ClockLoop:
 
 def _run_clock(node: Node, svc: ClockOwner, inbox: Inbox, inputs: dict[str, Input], watcher: Watcher) -> int:
     loop = _ClockLoop(node, svc, inbox, inputs, watcher)
+    node.serve(LOCKSTEP_KEY.format(vehicle=node.vehicle), loop.answer_waiting, loop.refuse_waiting)
     node.declare_alive()
     rc = run_service(node, loop.work)
     return rc or (loop.outcome[0] if loop.outcome and svc.args.exit_on_finish else 0)

@@ -34,12 +34,12 @@ MODULES = {
 START_S = 90.0  # four Python services on a loaded 2-core machine take their time
 
 
-def _scenario(path: Path, grace_s: float) -> Path:
-    """transit_demo with a far end (the mission lasts well beyond the test) and the given grace."""
+def _scenario(path: Path, grace_s: float, **faults: float) -> Path:
+    """transit_demo with a far end (the mission lasts well beyond the test), the given grace and faults."""
     sc = yaml.safe_load(TRANSIT_DEMO.read_text())
     sc["mission"]["end"]["north"] += 400
     sc["expect"] = {}
-    sc["faults"] = {"peer_grace_s": grace_s}
+    sc["faults"] = {"peer_grace_s": grace_s, **faults}
     path.write_text(yaml.safe_dump(sc))
     return path
 
@@ -123,12 +123,12 @@ def _stop(p: subprocess.Popen[bytes]) -> None:
             p.wait(5)
 
 
-def _lockstep_run(tmp: Path, grace_s: float) -> Iterator[Run]:
+def _lockstep_run(tmp: Path, grace_s: float, **faults: float) -> Iterator[Run]:
     logs = tmp / "logs"
     logs.mkdir()
     router, ep = _router(logs)
     session = zenoh.open(make_config("client", [ep]))
-    run = Run(ep, _scenario(tmp / "scenario.yaml", grace_s), logs, session)
+    run = Run(ep, _scenario(tmp / "scenario.yaml", grace_s, **faults), logs, session)
 
     def on_clock(s: zenoh.Sample) -> None:
         c = decode(s.payload.to_bytes(), Clock)
@@ -245,6 +245,26 @@ def test_a_hung_lockstep_peer_is_named_within_2_s_and_rejoins_when_it_wakes(lock
     assert not lockstep.final, lockstep.final
     assert lockstep.alarms("verdandi", "alarm_cleared", "njord")
     assert len(lockstep.alarms("verdandi", "alarm", "njord")) == 1
+
+
+def test_peers_waiting_on_a_slow_peer_do_not_take_it_for_a_lost_clock(tmp_path: Path):
+    """Frigg stopped for 0.8 s, under the link lease (1 s), so its token stays and Verdandi only waits (no
+    re-sends). Njord and VSLAM acked the step and hear no tick for over twice their sensor timeout (0.3 s
+    here): they ask Verdandi (its lockstep queryable), which answers that it waits for Frigg, so no
+    sensors_lost. Without the question both raise it."""
+    for run in _lockstep_run(tmp_path, grace_s=40.0, sensor_timeout_s=0.3):
+        for _ in range(3):
+            stalled_at = run.step()
+            run.procs["frigg"].send_signal(signal.SIGSTOP)
+            try:
+                time.sleep(0.8)
+            finally:
+                run.procs["frigg"].send_signal(signal.SIGCONT)
+            assert run.wait(lambda k=stalled_at, r=run: r.step() >= k + 20, 60), run.log("frigg")
+        for p in ("njord", "vslam"):
+            lost = [e for _, e in run.alarms(p, "alarm", None) if e.data.get("code") == "sensors_lost"]
+            assert not lost, (p, lost)
+        assert not run.alarms("verdandi", "alarm", "frigg") and not run.final, run.final
 
 
 @pytest.fixture

@@ -79,28 +79,48 @@ def test_a_new_process_starts_its_heartbeat_afresh_and_a_clean_stop_is_marked():
 # ---------------------------------------------------------------- the clock
 
 
-def test_lockstep_tick_is_owed_only_once_every_peer_acked():
-    c = ClockWatch(1.0, PEERS)
-    assert c.overdue(100.0) is None  # unarmed before the first tick
+def test_lockstep_tick_is_owed_from_our_ack_unless_verdandi_says_it_waits():
+    c = ClockWatch(1.0)
+    assert c.overdue(100.0) is None and not c.ask_due(100.0)  # unarmed before the first tick
     c.tick(5, True, 0.0)
-    c.ack("njord", 5, 0.1)
-    c.ack("vslam", 5, 0.2)
-    assert c.owed_since() is None and c.overdue(60.0) is None  # Frigg computing for a minute: legitimate
-    c.ack("frigg", 5, 60.0)
-    assert c.owed_since() == 60.0
-    assert c.overdue(60.9) is None and c.overdue(61.2) == pytest.approx(1.2)
-    c.ack("frigg", 5, 61.0)  # a re-published ack does not move the moment
-    assert c.owed_since() == 60.0
-    c.tick(6, True, 61.3)
-    assert c.owed_since() is None
-    c.tick(7, True, 62.0, final=True)
-    for p in PEERS:
-        c.ack(p, 7, 62.0)
-    assert c.overdue(1e6) is None  # after the final tick nothing is due
+    assert c.owed_since() is None and c.overdue(60.0) is None  # we are computing step 5: nothing is owed
+    assert not c.ask_due(60.0)
+    c.ack(5, 0.1)
+    assert c.owed_since() == 0.1
+    assert not c.ask_due(0.3)  # under ASK_SHARE of the timeout: no question yet
+    assert c.ask_due(0.6) and not c.ask_due(0.7)  # asked once, then not again before another share
+    c.waiting(5, 0.62)  # Verdandi: still waiting for Frigg's ack of step 5
+    assert c.owed_since() == 0.62 and c.overdue(1.5) is None
+    c.ack(5, 0.9)  # a re-published ack does not move the moment
+    assert c.owed_since() == 0.62
+    for t in range(1, 60):  # Frigg computing for a minute, Verdandi answering: legitimate
+        now = 0.62 + t * 0.45
+        if c.ask_due(now):
+            c.waiting(5, now)
+        assert c.overdue(now) is None, now
+    # Verdandi stops answering (hung): the alarm one timeout after its last answer
+    last = c.owed_since()
+    assert last is not None and c.overdue(last + 0.9) is None and c.overdue(last + 1.2) == pytest.approx(1.2)
+    c.waiting(4, last + 1.3)  # an answer about an older step says nothing about this one
+    assert c.owed_since() == last
+    c.tick(6, True, last + 2.0)
+    assert c.owed_since() is None  # a new step: ours to compute
+    c.ack(6, last + 2.1)
+    assert c.owed_since() == last + 2.1  # a "waiting" of step 5 does not carry over
+    c.tick(7, True, last + 3.0, final=True)
+    c.ack(7, last + 3.0)
+    assert c.overdue(1e6) is None and not c.ask_due(1e6)  # after the final tick nothing is due
+
+
+def test_real_time_never_asks_verdandi():
+    c = ClockWatch(1.0)
+    c.tick(0, False, 0.0)
+    c.ack(0, 0.01)
+    assert not c.ask_due(0.9) and c.overdue(1.2) == pytest.approx(1.2)
 
 
 def test_real_time_tick_is_due_every_period_with_at_least_three_periods():
-    c = ClockWatch(1.0, PEERS)
+    c = ClockWatch(1.0)
     for k in range(20):  # a slow real-time factor: one tick every 0.5 s
         c.tick(k, False, k * 0.5)
     assert c.overdue(9.5 + 1.2) is None  # 1.2 s < 3 periods
