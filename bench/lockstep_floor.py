@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -43,20 +42,13 @@ AFTER = {"njord": ("frigg",), "frigg": ("njord", "vslam"), "vslam": ()}
 PREFIX = "floor"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _open(endpoint: str) -> Any:
+    """A client session with the services' settings (common.session.make_config)."""
     import zenoh
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
+    from common.session import make_config
+
+    return zenoh.open(make_config("client", [endpoint]))
 
 
 class _Box:
@@ -104,15 +96,20 @@ def actor(name: str, endpoint: str, steps: int, watch_acks: bool = False) -> int
                 if len(list(session.liveliness().get(f"{PREFIX}/alive/*"))) >= len(SIZES):
                     break
                 time.sleep(0.05)
-            t0 = time.perf_counter()
-            for k in range(steps):
+            # step 0 is re-sent until answered: a token can reach the router before a subscription does
+            for _ in range(60):
+                pub.put(msgpack.packb({"step": 0, "data": data}))
+                if box.wait({p: 0 for p in peers}, 0.5):
+                    break
+            t0 = time.perf_counter()  # steps 1 .. steps-1 are timed
+            for k in range(1, steps):
                 pub.put(msgpack.packb({"step": k, "data": data}))
                 if not box.wait({p: k for p in peers}):
                     print(json.dumps({"error": f"no acks for step {k}"}), flush=True)
                     return 1
             wall = time.perf_counter() - t0
             pub.put(msgpack.packb({"step": -1, "data": b""}))  # the end
-            print(json.dumps({"steps": steps, "wall_s": wall}), flush=True)
+            print(json.dumps({"steps": steps - 1, "wall_s": wall}), flush=True)
         else:
             k = 0
             while True:
@@ -131,11 +128,14 @@ def actor(name: str, endpoint: str, steps: int, watch_acks: bool = False) -> int
 
 
 def measure(steps: int = 3000, step_s: float = 0.1, watch_acks: bool = False) -> dict[str, float]:
-    """Run the pattern once: {"rtf": ..., "ms_per_step": ..., "cpu_ms_per_step": ...} (CPU of every process)."""
+    """Run the pattern once: the real-time factor (``rtf``), ``ms_per_step``, and the CPU ms per step of the
+    actors, the router and the recorder, with the samples the recorder got per step."""
     import msgpack
     import zenoh
 
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    from rov.runner import free_endpoint
+
+    endpoint = free_endpoint()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     router = subprocess.Popen(
         [sys.executable, "-m", "rov.cli", "router", "--listen", endpoint],

@@ -513,14 +513,15 @@ class Watcher:
                 return
             gone = VERDANDI in self.peers.lost() and not any(e.service == VERDANDI for e, _ in self._settling)
             silent = self.clock.overdue(now)
-            ask = not gone and silent is None and self.clock.ask_due(now)
-        if ask:
-            self._ask_clock()
-        with self.lock:
-            if not gone and silent is None:
-                return
-            self.clock_lost = True
-            since = self.clock.owed_since() or self._last_tick_at
+            quiet = not gone and silent is None
+            ask = quiet and self.clock.ask_due(now)
+            if not quiet:
+                self.clock_lost = True
+                since = self.clock.owed_since() or self._last_tick_at
+        if quiet:
+            if ask:
+                self._ask_clock()
+            return
         why = "its liveliness token is gone" if gone else f"no tick for {silent:.1f} s"
         self._alarm(alarm_key(Fault.SENSORS_LOST), f"sensors lost: {why}", f"sensors lost: {why}", now - since,
                     "waiting for the clock")  # fmt: skip
@@ -702,9 +703,6 @@ class _ClockLoop:
         self.rec.again(self.rec.sent)
         self.tick(k, t, published=list(self._published), carried=self.rec.parts)
 
-    #: what a step waits for before Verdandi has looked (the acks; their data is found missing as it looks)
-    inputs_of_step = tuple(f"ack/{s}" for s in LOCKSTEP_PEERS)
-
     def answer_waiting(self, payload: bytes | None) -> LockstepWait:
         """The peers' question (zenoh's thread): the step in flight and what it still waits for."""
         k, late = self.waiting  # one tuple, replaced whole by the loop: read at once
@@ -730,6 +728,7 @@ class _ClockLoop:
         """Lockstep: wait for step k's acks (and what they announce); "" when complete (or stopped), else
         the reason the run ends."""
         needs = {f"ack/{s}": k for s in LOCKSTEP_PEERS}
+        self.waiting = (k, list(needs))  # until the inbox is first looked at
         grace = self.svc.scenario.faults.peer_grace_s
         w, log = self.watcher, self.node.log
         changes = w.token_changes
@@ -778,7 +777,6 @@ class _ClockLoop:
             self.tick(k, t, published=self._published, carried=self.rec.parts)
             t1 = now()
             if self.lockstep:
-                self.waiting = (k, list(self.inputs_of_step))
                 reason = self.wait_peers(k, t)
                 costs.wait_inputs += now() - t1
                 if node.stop.is_set():
