@@ -13,9 +13,9 @@ What is measured, all on one machine (one CLOCK_MONOTONIC):
   thing in zenoh's callback; decoding waits until the run is over). Latency of step k = arrival of Njord's
   ``njord/thrusters`` for step k - arrival of Verdandi's ``verdandi/sensors`` for step k. The observer's own
   delivery delay is in both arrivals and cancels to first order; what remains is Verdandi's put reaching Njord
-  (through the router, and Verdandi publishing the rest of the step and its tick, which is what Njord steps
-  on), Njord's compute and publish, and one extra hop (Njord -> router -> observer) in place of the sensor's
-  router -> observer.
+  through the router (in real time Verdandi puts its tick, which Njord steps on, first and the step's data
+  after it, so "sensors -> tick" is negative), Njord's compute and publish, and one extra hop (Njord -> router
+  -> observer) in place of the sensor's router -> observer.
 - **router-stamped**: the router stamps every sample on arrival (zenoh's HLC timestamp, the router's clock),
   so the same difference taken on those stamps is Verdandi's sensors reaching the router -> Njord's command
   reaching the router, free of any observer delay. Reported beside the first when the stamps are present, and
@@ -591,7 +591,7 @@ def report(f: dict[str, Any]) -> str:
         lines += [
             f"  {CLOCKS[c]}{' [primary]' if c == f['primary_clock'] else ''}:",
             f"    latency          {_fmt(g['latency'])}",
-            f"    sensors -> tick  {_fmt(g['sensors_to_tick'])}  (Verdandi publishing the rest of its step)",
+            f"    sensors -> tick  {_fmt(g['sensors_to_tick'])}  (negative: the tick goes out before its data)",
             f"    tick -> command  {_fmt(g['tick_to_command'])}  (Njord: the tick's delivery, its step, its put)",
             f"    steps without a command {g['steps_without_command']}, without sensors "
             f"{g['steps_without_sensors']}, negative latencies {g['negative']}",

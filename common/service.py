@@ -227,7 +227,8 @@ class ClockOwner(ABC):
 
     @abstractmethod
     def publish_step(self, out: Outbox) -> None:
-        """Publish step ``step_index``'s data (before its tick)."""
+        """Publish step ``step_index``'s data: carried in its tick in lockstep, put just after it in real time
+        (the runner holds it until the tick that names it is out)."""
 
     @abstractmethod
     def advance(self, x: StepInputs) -> str:

@@ -589,24 +589,38 @@ class _Recording:
     (issue 17: one sample per service per step, not one per topic); in real time each is put on its topic at
     once, and kept, so a step can be re-published exactly (a second ``publish_step`` or ``step`` would
     consume random numbers and state: no longer deterministic). A carried step is re-sent by re-putting its
-    carrier."""
+    carrier. ``defer`` (the clock owner in real time): the messages are held until :meth:`flush`, so the tick
+    that names them goes out first and a peer starts its step while the data it reads is on its way, instead
+    of after every other topic's encode and put (sensor-to-thruster latency, bench/latency.py)."""
 
     def __init__(self, node: Node, svc: Service | ClockOwner) -> None:
         self.pubs = _publishers(node, svc)
         self.sent: list[Message] = []
         self.parts: list[Part] = []
+        self.held: list[Message] = []
         self.carry = False
+        self.defer = False
         self.out = Outbox(self._put)
 
     def _put(self, msg: Message) -> None:
         if self.carry:
             self.parts.append(self.pubs[type(msg)].pack(msg))
+        elif self.defer:
+            self.held.append(msg)
         else:
             self.pubs[type(msg)](msg)
             self.sent.append(msg)
 
-    def begin(self, carry: bool) -> None:
-        self.out.published, self.sent, self.parts, self.carry = [], [], [], carry
+    def begin(self, carry: bool, defer: bool = False) -> None:
+        self.out.published, self.sent, self.parts, self.held = [], [], [], []
+        self.carry, self.defer = carry, defer and not carry
+
+    def flush(self) -> None:
+        """Put what ``defer`` held, in the order it was published."""
+        held, self.held = self.held, []
+        for m in held:
+            self.pubs[type(m)](m)
+            self.sent.append(m)
 
     def again(self, msgs: list[Message]) -> None:
         for m in msgs:
@@ -771,10 +785,11 @@ class _ClockLoop:
         while not node.stop.is_set():
             t0 = now()
             k, t = svc.step_index, svc.t
-            self.rec.begin(carry=self.lockstep)
+            self.rec.begin(carry=self.lockstep, defer=True)  # real time: the tick first, then its data
             svc.publish_step(self.rec.out)
             self._published = list(self.rec.out.published)
             self.tick(k, t, published=self._published, carried=self.rec.parts)
+            self.rec.flush()
             t1 = now()
             if self.lockstep:
                 reason = self.wait_peers(k, t)

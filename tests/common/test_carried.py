@@ -24,6 +24,8 @@ from common.messages import (
     carried_topic_error,
     carrier_key,
 )
+from common.service import Output
+from common.service_runner import _Recording
 from common.session import Node
 from rov.recorder import Recorder, read_log
 
@@ -196,3 +198,36 @@ def test_no_carrier_is_followed_twice_nor_the_nodes_own(node: Node) -> None:
         time.sleep(0.01)
     time.sleep(0.2)  # a second delivery, if any, would be here by now
     assert got == [NAV]  # once, through the wildcard
+
+
+class _Owner:
+    """The declaration _Recording reads: the clock owner's outputs."""
+
+    OUTPUTS = (Output(Sensors), Output(Setpoint))
+
+
+def test_a_real_time_clock_owner_holds_its_data_until_the_tick_is_out(node: Node) -> None:
+    """Real time: Verdandi's step data is held (``defer``) while its tick, which names it, is put; then put
+    in the order published. The names are known before anything is put, so the tick can carry them."""
+    rec = _Recording(node, _Owner())  # type: ignore[arg-type]
+    rec.begin(carry=False, defer=True)
+    sp = Setpoint(step=1, t_s=0.1, action="goto", north=0.0, east=0.0, depth=1.0, heading=0.0, surge=0.3)
+    rec.out.publish(sensors(1))
+    rec.out.publish(sp)
+    assert rec.out.published == ["sensors", "setpoint"]
+    assert node.published[SENSORS] == 0 and rec.sent == []  # nothing put yet: the tick goes first
+    rec.flush()
+    assert node.published[SENSORS] == 1 and rec.sent == [sensors(1), sp] and rec.held == []
+    rec.flush()  # flushing again puts nothing twice
+    assert node.published[SENSORS] == 1
+
+
+def test_lockstep_carries_the_data_whatever_defer_says(node: Node) -> None:
+    rec = _Recording(node, _Owner())  # type: ignore[arg-type]
+    rec.begin(carry=True, defer=True)
+    rec.out.publish(sensors(2))
+    rec.flush()
+    assert [p.topic for p in rec.parts] == [SENSORS] and rec.sent == [] and node.published[SENSORS] == 0
+    rec.begin(carry=False)  # a peer in real time: each message is put at once
+    rec.out.publish(sensors(3))
+    assert node.published[SENSORS] == 1 and rec.sent == [sensors(3)]
