@@ -31,7 +31,7 @@ What is measured, all on one machine (one CLOCK_MONOTONIC):
   sessions in two more processes at the same rate; the round trip p50 / p99, and the latency as a multiple of
   the one-way hop (RTT / 2), so what is ours and what is the transport's shows.
 
-    python bench/latency.py [--minutes 10] [--rate-hz 20] [--scenario FILE] [--json OUT]
+    python bench/latency.py [--minutes 10] [--rate-hz 20] [--scenario FILE] [--peer-links] [--json OUT]
 """
 
 from __future__ import annotations
@@ -390,7 +390,7 @@ def run_measurement(a: argparse.Namespace, work: Path) -> dict[str, Any]:
         if a.launch == "rov-run":
             argv = [sys.executable, "-m", "rov.cli", "run", str(scenario), "--realtime", "1", "--connect", endpoint,
                     "--out", str(work / "run"), "--no-plot", "--vehicle", a.vehicle,
-                    "--rt-priority", str(a.rt_priority)]  # fmt: skip
+                    "--rt-priority", str(a.rt_priority), *(["--peer-links"] if a.peer_links else [])]  # fmt: skip
             run = subprocess.Popen(argv, cwd=ROOT, stdout=run_log, stderr=subprocess.STDOUT, start_new_session=True)
         else:
             from rov.runner import service_commands
@@ -398,7 +398,7 @@ def run_measurement(a: argparse.Namespace, work: Path) -> dict[str, Any]:
 
             (work / "run").mkdir(exist_ok=True)
             cmds = service_commands(str(scenario), endpoint, a.vehicle, None, 1.0, work / "run",
-                                    rt_priority=a.rt_priority)  # fmt: skip
+                                    rt_priority=a.rt_priority, peer_links=a.peer_links)  # fmt: skip
             procs = [spawn(n, argv, logdir) for n, argv in cmds.items()]
             run = next(p.popen for p in procs if p.name == "verdandi")  # it ends the run
         print(f"latency: {Path(a.scenario).name} at {a.rate_hz:g} Hz real time, router {endpoint}, "
@@ -664,6 +664,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="N",
         help=f"SCHED_FIFO priority of the router, Verdandi and Njord (`rov run --rt-priority`; default "
         f"{DEFAULT_RT_PRIORITY}); 0: all at normal priority",
+    )
+    ap.add_argument(
+        "--peer-links",
+        action="store_true",
+        help="the services as directly linked zenoh peers (`rov run --peer-links`): Verdandi's sensors reach "
+        "Njord without the router hop; the observer and the baseline stay the router's clients",
     )
     ap.add_argument("--json", metavar="OUT", help="also write the figures to this file")
     ap.add_argument("--keep", action="store_true", help="keep the working directory (logs, raw stamps)")

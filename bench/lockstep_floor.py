@@ -14,10 +14,12 @@ lockstep, of the same sizes, with the same waits, and nothing else: no validatio
 - the recorder unpacks every sample (msgpack), as the runner's recorder does before its own work.
 
 Its ratio, simulated seconds per wall second at the stack's 0.1 s step, is the real-time factor a stack whose
-services did no work would reach here. bench/realtime_factor.py measures it beside every run and prints the
+services did no work would reach here. ``--peer-links``: the actors are zenoh peers linked directly (as
+`rov run --peer-links` runs the services), the recorder still a client of the router.
+bench/realtime_factor.py measures it beside every run and prints the
 stack's factor as a fraction of it.
 
-    python bench/lockstep_floor.py [--steps N] [--step-s S]
+    python bench/lockstep_floor.py [--steps N] [--step-s S] [--peer-links]
 """
 
 from __future__ import annotations
@@ -42,12 +44,16 @@ AFTER = {"njord": ("frigg",), "frigg": ("njord", "vslam"), "vslam": ()}
 PREFIX = "floor"
 
 
-def _open(endpoint: str) -> Any:
-    """A client session with the services' settings (common.session.make_config)."""
+def _open(endpoint: str, peer: bool = False) -> Any:
+    """A client session with the services' settings (common.session.make_config); ``peer``: a peer session
+    listening on a loopback port of its own, as `rov run --peer-links` opens the services'."""
     import zenoh
 
     from common.session import make_config
+    from rov.runner import free_endpoint
 
+    if peer:
+        return zenoh.open(make_config("peer", [endpoint], [free_endpoint()]))
     return zenoh.open(make_config("client", [endpoint]))
 
 
@@ -69,12 +75,12 @@ class _Box:
             return self.cond.wait_for(lambda: all(self.got.get(n, -1) >= k for n, k in needs.items()), timeout_s)
 
 
-def actor(name: str, endpoint: str, steps: int, watch_acks: bool = False) -> int:
+def actor(name: str, endpoint: str, steps: int, watch_acks: bool = False, peer: bool = False) -> int:
     """One process of the pattern; verdandi prints the steps' wall time as JSON."""
     import msgpack
     import zenoh
 
-    session = _open(endpoint)
+    session = _open(endpoint, peer)
     box = _Box()
     peers = [p for p in SIZES if p != "verdandi"]
 
@@ -127,7 +133,7 @@ def actor(name: str, endpoint: str, steps: int, watch_acks: bool = False) -> int
     return 0
 
 
-def measure(steps: int = 3000, step_s: float = 0.1, watch_acks: bool = False) -> dict[str, float]:
+def measure(steps: int = 3000, step_s: float = 0.1, watch_acks: bool = False, peer: bool = False) -> dict[str, float]:
     """Run the pattern once: the real-time factor (``rtf``), ``ms_per_step``, and the CPU ms per step of the
     actors, the router and the recorder, with the samples the recorder got per step."""
     import msgpack
@@ -160,7 +166,7 @@ def measure(steps: int = 3000, step_s: float = 0.1, watch_acks: bool = False) ->
         for name in ("vslam", "frigg", "njord", "verdandi"):
             procs.append(subprocess.Popen(
                 [sys.executable, __file__, "--actor", name, "--connect", endpoint, "--steps", str(steps),
-                 *(["--watch-acks"] if watch_acks else [])],
+                 *(["--watch-acks"] if watch_acks else []), *(["--peer-links"] if peer else [])],
                 cwd=ROOT, env=env, stdout=subprocess.PIPE,
             ))  # fmt: skip
         out, _ = procs[-1].communicate(timeout=600)
@@ -211,13 +217,14 @@ def main() -> int:
     ap.add_argument("--step-s", type=float, default=0.1)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--watch-acks", action="store_true", help="each peer also receives every other peer's ack")
+    ap.add_argument("--peer-links", action="store_true", help="the actors as directly linked zenoh peers")
     ap.add_argument("--actor", choices=sorted(SIZES), help=argparse.SUPPRESS)
     ap.add_argument("--connect", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.actor:
-        return actor(a.actor, a.connect, a.steps, a.watch_acks)
+        return actor(a.actor, a.connect, a.steps, a.watch_acks, a.peer_links)
     for _ in range(a.runs):
-        f = measure(a.steps, a.step_s, a.watch_acks)
+        f = measure(a.steps, a.step_s, a.watch_acks, a.peer_links)
         print(
             f"lockstep floor (the stack's samples, no work): {f['rtf']:.1f}x at {a.step_s:g} s a step, "
             f"{f['ms_per_step']:.3f} ms per step; CPU per step: actors {f['actors_cpu_ms_per_step']:.3f} ms, "

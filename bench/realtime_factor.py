@@ -10,13 +10,14 @@ wall per step is about the whole CPU per step over the cores, and CPU figures mo
 Second baseline, measured beside every run (interleaved, so both see the same machine): the lockstep floor
 (bench/lockstep_floor.py), the stack's samples of a step through a router with no work in any process. The
 stack's factor is printed as a fraction of it: what the services' work and per-sample handling cost on top
-of moving the samples at all. ``--floor-steps 0`` skips it.
+of moving the samples at all. ``--floor-steps 0`` skips it. ``--peer-links``: the runs are
+`rov run --peer-links` (the services linked directly as zenoh peers) and the floor's actors are peers too.
 Targets on a 2-core machine: transit_demo at >= 20x real time (foundation issue); the full mission of
 thesis 7.4.1 (thesis_7_4_1_full_mission: mapping, charging, sampling, obstacle avoidance) at >= 70x
 (issue 17; issue 7 asked 30x), since CI and campaigns run whole scenario libraries in lockstep. Both run by
 default.
 
-    python bench/realtime_factor.py [SCENARIO ...] [--runs N]
+    python bench/realtime_factor.py [SCENARIO ...] [--runs N] [--peer-links]
 """
 
 from __future__ import annotations
@@ -46,16 +47,17 @@ def main() -> int:
     ap.add_argument("scenarios", nargs="*", default=[str(p) for p in DEFAULT])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--floor-steps", type=int, default=3000, help="steps of the floor beside each run; 0: none")
+    ap.add_argument("--peer-links", action="store_true", help="rov run --peer-links (and the floor's actors as peers)")
     a = ap.parse_args()
     ok = True
     for path in a.scenarios:
         rtf, wall, start, sim, costs, cpus, floors = [], [], [], 0.0, [], [], []
         for i in range(a.runs):
             if a.floor_steps > 0:
-                floors.append(lockstep_floor.measure(a.floor_steps))
+                floors.append(lockstep_floor.measure(a.floor_steps, peer=a.peer_links))
             with tempfile.TemporaryDirectory() as d:
                 before = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-                code, s = run_mission(path, d, quiet=True, plot=False)  # figures are not part of the ratio
+                code, s = run_mission(path, d, quiet=True, plot=False, peer_links=a.peer_links)  # no figures
                 after = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
             if s is None or s["real_time_factor"] is None:
                 print(f"{path}: run {i} did not finish (exit {code})")

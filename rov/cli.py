@@ -31,7 +31,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
             return 2
     code, _ = run_mission(
         a.scenario, out, seed=a.seed, realtime=a.realtime, connect=a.connect, vehicle=a.vehicle or "minerva",
-        plot=not a.no_plot, gui=a.gui, secure=a.secure, rt_priority=a.rt_priority,
+        plot=not a.no_plot, gui=a.gui, secure=a.secure, rt_priority=a.rt_priority, peer_links=a.peer_links,
     )
     return code
 
@@ -48,8 +48,9 @@ def _cmd_run_fleet(a: argparse.Namespace) -> int:
         why = "--fleet FILE names the scenarios and vehicle ids itself: give no SCENARIO and no --vehicles with it"
     elif a.vehicle is not None:
         why = "--vehicle is one vehicle's id: a fleet takes --vehicles ID,ID,... (one per scenario)"
-    elif a.gui is not None or a.secure is not None or a.rt_priority:
-        opt = "--gui" if a.gui is not None else "--secure" if a.secure is not None else "--rt-priority"
+    elif a.gui is not None or a.secure is not None or a.rt_priority or a.peer_links:
+        opt = ("--gui" if a.gui is not None else "--secure" if a.secure is not None else
+               "--rt-priority" if a.rt_priority else "--peer-links")  # fmt: skip
         why = f"{opt} is not supported for a fleet (several vehicles) yet"
     if why:
         print(f"error: {why}", file=sys.stderr)
@@ -311,6 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--connect", metavar="ENDPOINT", help="use this running router instead of starting one")
     r.add_argument("--vehicle", help="vehicle id in key expressions (default minerva); one scenario only")
     r.add_argument("--no-plot", action="store_true", help="skip the figures and report.md")
+    r.add_argument(
+        "--peer-links",
+        action="store_true",
+        help="the four services as zenoh peers linked directly on loopback, a step's samples skipping the "
+        "router hop (faster; the run's own router only, not with --secure: peers bypass its access rules)",
+    )
     r.add_argument(
         "--gui",
         nargs="?",

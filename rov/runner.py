@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import ipaddress
 import json
 import math
 import os
@@ -433,13 +434,21 @@ def run_mission(
     gui: str | None = None,
     secure: str | None = None,
     rt_priority: int = 0,
+    peer_links: bool = False,
 ) -> tuple[int, dict[str, object] | None]:
     """Run one mission; return (exit code, summary). ``gui``: also start the operator station (rov gui) on
     this HOST:PORT; it is not supervised (no restarts) and stops with the run. ``secure``: every process on
     its own identity through a router that denies by default (docs/security.md): "" writes a fresh
     configuration (TLS on) into DIR/security, a path uses that configuration (checked first).
-    ``rt_priority``: SCHED_FIFO at this priority for the sensor-to-thruster path (:data:`RT_PATH`), 0: none."""
+    ``rt_priority``: SCHED_FIFO at this priority for the sensor-to-thruster path (:data:`RT_PATH`), 0: none.
+    ``peer_links``: the four services as zenoh peers that link to each other directly on loopback (the
+    router still carries everything to and from its clients: the recorder, the GUI); :func:`peer_links_error`
+    says when it cannot be used."""
     say = (lambda *_a: None) if quiet else (lambda *a: print(*a, flush=True))
+    why = peer_links_error(connect, secure) if peer_links else ""
+    if why:
+        print(f"error: --peer-links: {why}", file=sys.stderr)
+        return 2, None
     try:
         scenario: Scenario = load_scenario(scenario_path, seed)
     except ScenarioError as exc:
@@ -503,7 +512,7 @@ def run_mission(
         if gui is not None:  # before the services, so the page sees the first plan
             gui_proc = start_gui(gui, endpoint, vehicle, logdir, say, _identity(sec, OPERATOR))
         for name, argv in service_commands(scenario_path, endpoint, vehicle, seed, realtime, out, sec,
-                                          rt_priority).items():
+                                          rt_priority, peer_links).items():
             sup.start(name, argv)
         limit = wall_timeout_s or max(120.0, 4.0 * scenario.limits.sim_time_s / (realtime or 1.0))
         last_print = 0.0
@@ -641,15 +650,37 @@ def start_gui(
 RT_PATH = ("verdandi", "njord")
 
 
+def peer_links_error(connect: str | None, secure: str | None) -> str:
+    """Why the services cannot run as directly linked peers ("" if they can): a peer's data bypasses the
+    router's access rules (docs/security.md), and each peer listens on loopback, which only processes on
+    this machine can reach, so the router must be the run's own."""
+    if secure is not None:
+        return "peers bypass the router's access rules, so it cannot be combined with --secure"
+    if connect is not None and not _loopback(connect):
+        return f"the peers listen on loopback: the router must be on this machine too, not {connect}"
+    return ""
+
+
+def _loopback(endpoint: str) -> bool:
+    """``proto/host:port`` on this machine's loopback (127.0.0.0/8, ::1 or localhost)."""
+    host = endpoint.partition("/")[2].rpartition(":")[0].strip("[]")
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def service_commands(
     scenario_path: str, endpoint: str, vehicle: str, seed: int | None, realtime: float | None, out: Path,
-    sec: Path | None = None, rt_priority: int = 0,
+    sec: Path | None = None, rt_priority: int = 0, peer_links: bool = False,
 ) -> dict[str, list[str]]:
     """Each service's command line; a restart runs the same one. Only Verdandi reads the scenario file (the
     others fetch it from its queryable); Frigg journals its mission state under ``out/frigg-state``, tagged
     with this run's id, so a restarted Frigg resumes this run and never another's. Every service is told its
     scheduling (``rt_priority`` for :data:`RT_PATH`, normal for the others), so a ``ROV_RT_PRIORITY`` in the
-    environment cannot put Frigg's planning ahead of the control loop."""
+    environment cannot put Frigg's planning ahead of the control loop. ``peer_links``: each service is a
+    zenoh peer listening on a loopback port of its own; the router's gossip tells the peers of each other and
+    they link directly, so a step's samples skip the router hop (bench/realtime_factor.py --peer-links)."""
     common = ["--connect", endpoint, "--vehicle", vehicle]
     run_id = uuid.uuid4().hex
     seed_args = ["--seed", str(seed)] if seed is not None else []
@@ -657,6 +688,7 @@ def service_commands(
     for name, module in SERVICE_MODULES.items():
         argv = [sys.executable, "-m", module, *seed_args, *common]
         argv += ["--rt-priority", str(rt_priority if name in RT_PATH else 0)]
+        argv += ["--mode", "peer", "--listen", free_endpoint()] if peer_links else []
         argv += ["--zenoh-config", str(_identity(sec, name))] if sec is not None else []
         if name == "verdandi":
             argv += ["--scenario", scenario_path, "--exit-on-finish"]

@@ -159,3 +159,30 @@ def test_realtime_mode_through_a_running_router(router_endpoint, tmp_path):
     assert code == 0 and s["completed"], s
     assert s["final_position_error_m"] <= 1.0
     assert 7 <= s["real_time_factor"] <= 10.5  # paced by the wall clock, not by the services
+
+
+def test_peer_links_give_the_same_run_with_the_samples_off_the_router(tmp_path, transit_demo_check: CheckedRun):
+    """--peer-links: the services link to each other directly (the router's gossip names them), the recorder
+    still gets everything through the router, and the run is the one through the router exactly."""
+    s1 = copy.deepcopy(transit_demo_check.summary)
+    code, s2 = rov_run(tmp_path / "p", "--peer-links", "--no-plot")
+    assert code == 0 and s2["completed"], s2
+    log = (tmp_path / "p" / "logs" / "njord.log").read_text()
+    assert "mode peer" in log
+    assert s2["recording"]["error"] is None and all(t["match"] for t in s2["recording"]["topics"].values())
+    for f in WALL_CLOCK_FIELDS:
+        s1.pop(f), s2.pop(f)
+    assert s2 == s1
+
+
+@pytest.mark.parametrize(
+    ("extra", "why"), [(("--secure",), "--secure"), (("--connect", "tcp/192.0.2.1:7447"), "tcp/192.0.2.1:7447")]
+)
+def test_peer_links_are_refused_where_they_cannot_hold(tmp_path, extra: tuple[str, ...], why: str) -> None:
+    p = subprocess.run(
+        [sys.executable, "-m", "rov.cli", "run", str(TRANSIT_DEMO), "--out", str(tmp_path / "x"), "--peer-links",
+         *extra],
+        capture_output=True, text=True, cwd=ROOT, timeout=60,
+    )  # fmt: skip
+    assert p.returncode == 2 and "--peer-links" in p.stderr and why in p.stderr, p.stderr
+    assert not (tmp_path / "x" / "summary.json").exists()
