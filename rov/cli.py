@@ -315,8 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--peer-links",
         action="store_true",
-        help="the four services as zenoh peers linked directly on loopback, a step's samples skipping the "
-        "router hop (faster; the run's own router only, not with --secure: peers bypass its access rules)",
+        help="the four services as zenoh peers linked directly on loopback, their samples to each other skipping "
+        "the router hop (a router on this machine only, not with --secure: peers bypass its access rules)",
     )
     r.add_argument(
         "--gui",
