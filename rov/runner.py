@@ -653,7 +653,7 @@ RT_PATH = ("verdandi", "njord")
 def peer_links_error(connect: str | None, secure: str | None) -> str:
     """Why the services cannot run as directly linked peers ("" if they can): a peer's data bypasses the
     router's access rules (docs/security.md), and each peer listens on loopback, which only processes on
-    this machine can reach, so the router must be the run's own."""
+    this machine can reach, so the router must be on this machine too."""
     if secure is not None:
         return "peers bypass the router's access rules, so it cannot be combined with --secure"
     if connect is not None and not _loopback(connect):
