@@ -16,8 +16,7 @@ lockstep, of the same sizes, with the same waits, and nothing else: no validatio
 Its ratio, simulated seconds per wall second at the stack's 0.1 s step, is the real-time factor a stack whose
 services did no work would reach here. ``--peer-links``: the actors are zenoh peers linked directly (as
 `rov run --peer-links` runs the services), the recorder still a client of the router.
-bench/realtime_factor.py measures it beside every run and prints the
-stack's factor as a fraction of it.
+bench/realtime_factor.py measures it beside every run and prints the stack's factor as a fraction of it.
 
     python bench/lockstep_floor.py [--steps N] [--step-s S] [--peer-links]
 """

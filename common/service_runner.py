@@ -613,7 +613,7 @@ class _Recording:
 
     def begin(self, carry: bool, defer: bool = False) -> None:
         self.out.published, self.sent, self.parts, self.held = [], [], [], []
-        self.carry, self.defer = carry, defer and not carry
+        self.carry, self.defer = carry, defer  # carry wins in _put: lockstep data rides in the tick
 
     def flush(self) -> None:
         """Put what ``defer`` held, in the order it was published."""
