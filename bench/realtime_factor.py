@@ -6,7 +6,9 @@ Each run's ``step_costs`` (common.session.StepCosts) are printed below its ratio
 per step spent encoding and putting, decoding and in handlers, waiting for inputs, in the step, idle, and
 the process's CPU per step. A second table gives every process's CPU per step, the router's and the
 runner's (this process: the recorder, the monitor) included, since on two cores lockstep is CPU-bound: the
-wall per step is about the whole CPU per step over the cores, and CPU figures move less with the load.
+wall per step is about the whole CPU per step over the cores, and CPU figures move less with the load. The
+last line says so in numbers: the factor that CPU allows at most (wall >= CPU / cores), what the run reached
+of it, and how much CPU a step the target leaves beside what the floor alone takes.
 Second baseline, measured beside every run (interleaved, so both see the same machine): the lockstep floor
 (bench/lockstep_floor.py), the stack's samples of a step through a router with no work in any process. The
 stack's factor is printed as a fraction of it: what the services' work and per-sample handling cost on top
@@ -23,6 +25,8 @@ default.
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import resource
 import statistics
 import sys
@@ -94,7 +98,28 @@ def main() -> int:
             )
         print(breakdown(costs, sim / med if med else None))
         print(cpu_table(cpus))
+        steps = statistics.median(float((c.get("verdandi") or {}).get("steps", 0)) for c in costs)
+        if steps and cpus:
+            total = statistics.median(sum(c.values()) for c in cpus)
+            print(cpu_bound(total, sim / steps, os.cpu_count() or 1, med, target, fcpu if floors else None))
     return 0 if ok else 1
+
+
+def cpu_bound(
+    cpu_ms: float, step_s: float, cores: int, reached: float, target: float | None, floor_ms: float | None
+) -> str:
+    """The factor this much CPU a step allows at most on ``cores`` (wall >= CPU / cores: every core busy
+    all the time, nothing waiting), what the run reached of it, and the CPU a step the target leaves."""
+    bound = 1000.0 * step_s * cores / cpu_ms if cpu_ms > 0 else math.inf
+    line = (
+        f"  CPU-bound: {cpu_ms:.3f} ms of CPU a step on {cores} cores allows at most {bound:.1f}x (every core busy "
+        f"all the time); the run reached {reached / bound:.2f} of that"
+    )
+    if target:
+        line += f"; {target:.0f}x leaves at most {1000.0 * step_s * cores / target:.3f} ms of CPU a step"
+        if floor_ms is not None:
+            line += f", of which the floor's samples alone took {floor_ms:.3f} ms"
+    return line
 
 
 def _cpu_s(r: resource.struct_rusage) -> float:
