@@ -187,10 +187,15 @@ def test_manual_driving_holding_a_key_moves_and_releasing_stops(page, station):
     station.wait(lambda s: math.dist(p0, pos(s)) > 0.8, 10, "the vehicle to move ahead while the key is held")
     page.keyboard.up("w")
     station.wait(lambda s: s["gauges"]["speed"] < 0.06, 10, "the vehicle to stop after the key is released")
-    p2 = pos(station.state())
+    s2 = station.state()
     time.sleep(1.0)
     st = station.state()
-    assert math.dist(p2, pos(st)) < 0.2 and st["gauges"]["speed"] < 0.06, (p2, pos(st), st["gauges"]["speed"])
+    # unpowered, the vehicle only slows down: it goes no farther than its speed at s2 for the simulated time
+    # between the two states (at 5x real time and more or less: the run lags the wall clock on a loaded machine,
+    # and catches up), plus 0.05 m of slack; a key still held would drive it on at ~0.5 m/s
+    v2, dt = s2["gauges"]["speed"], st["sim"]["t_s"] - s2["sim"]["t_s"]
+    moved = math.dist(pos(s2), pos(st))
+    assert moved < v2 * dt + 0.05 and st["gauges"]["speed"] < 0.06, (moved, v2, dt, st["gauges"]["speed"])
     assert st["njord"]["mode"] == "manual" and st["manual"]["holder"] is not None
 
 
