@@ -608,8 +608,11 @@ class _Recording:
         elif self.defer:
             self.held.append(msg)
         else:
-            self.pubs[type(msg)](msg)
-            self.sent.append(msg)
+            self._send(msg)
+
+    def _send(self, msg: Message) -> None:
+        self.pubs[type(msg)](msg)
+        self.sent.append(msg)
 
     def begin(self, carry: bool, defer: bool = False) -> None:
         self.out.published, self.sent, self.parts, self.held = [], [], [], []
@@ -619,8 +622,7 @@ class _Recording:
         """Put what ``defer`` held, in the order it was published."""
         held, self.held = self.held, []
         for m in held:
-            self.pubs[type(m)](m)
-            self.sent.append(m)
+            self._send(m)
 
     def again(self, msgs: list[Message]) -> None:
         for m in msgs:

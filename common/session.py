@@ -9,6 +9,7 @@ Docker networks and we want explicit, reproducible topologies.
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import logging
 import os
@@ -157,6 +158,18 @@ def load_zenoh_file(path: str, identities: tuple[str, ...] = (), router: bool = 
         check_router(conf, p)
         return c, "router"
     return c, check_client(conf, p, identities)
+
+
+def is_loopback_host(host: str) -> bool:
+    """``localhost`` or an address on this machine's loopback (127.0.0.0/8, ``::1``, brackets allowed): what
+    only processes on this machine can reach."""
+    host = host.strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def make_config(

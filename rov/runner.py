@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import ipaddress
 import json
 import math
 import os
@@ -42,7 +41,7 @@ from common.expect import describe, evaluate
 from common.messages import OPERATOR, SERVICES, Clock, Message, key, model_for_key
 from common.scenario import Scenario, ScenarioError, load_scenario
 from common.security import RECORDER, SERVICE_PACKAGES, SecurityError
-from common.session import ALIVE, load_zenoh_file, make_config, on_signals
+from common.session import ALIVE, is_loopback_host, load_zenoh_file, make_config, on_signals
 from rov.faults import FaultPlan, RestartPolicy
 from rov.foxglove import SCENARIO_ATTACHMENT, FoxgloveConverter  # the attachment the converter reads
 from rov.monitor import MissionMonitor
@@ -663,11 +662,7 @@ def peer_links_error(connect: str | None, secure: str | None) -> str:
 
 def _loopback(endpoint: str) -> bool:
     """``proto/host:port`` on this machine's loopback (127.0.0.0/8, ::1 or localhost)."""
-    host = endpoint.partition("/")[2].rpartition(":")[0].strip("[]")
-    try:
-        return host == "localhost" or ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+    return is_loopback_host(endpoint.partition("/")[2].rpartition(":")[0])
 
 
 def service_commands(

@@ -5,14 +5,13 @@ needs ``--allow-remote``: the page can drive the vehicle."""
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import os
 import socket
 import sys
 import threading
 from pathlib import Path
 
-from common.session import add_zenoh_args, setup_logging, watch_parent
+from common.session import add_zenoh_args, is_loopback_host, setup_logging, watch_parent
 from rov.gui.state import DEADMAN_S
 
 DEFAULT_HTTP = "127.0.0.1:8080"
@@ -78,13 +77,7 @@ def parse_http(value: str, allow_remote: bool) -> tuple[str, int]:
     if not sep or not host or not port_s.isdigit() or not 0 <= int(port_s) <= 65535:
         raise ValueError(f"--http {value!r}: expected HOST:PORT, e.g. {DEFAULT_HTTP}")
     host = host.strip("[]")
-    loopback = host == "localhost"
-    if not loopback:
-        try:
-            loopback = ipaddress.ip_address(host).is_loopback
-        except ValueError:
-            loopback = False
-    if not loopback and not allow_remote:
+    if not is_loopback_host(host) and not allow_remote:
         raise ValueError(
             f"--http {value!r} is not a loopback address: anyone who reaches it could command the vehicle; "
             "add --allow-remote to serve it there"
